@@ -21,7 +21,8 @@ Speed-ups: baseline solve / our solve, and baseline solve / our warm re-solve. T
 time is IPOPT's own wall time (``t_wall_total``, excluding Opti's solver construction), best
 of two solves; the first ``opti.solve()``'s whole wall time (which constructs the solver) is
 printed too. Our times are the best of two identical solves as well. The baseline constrains
-the nodes only (ours: nodes and interval midpoints), so its NLP is the smaller one.
+the nodes only (ours: nodes and interval midpoints); ours uses the planner's defaults: the
+B-spline transcription and the screening of constraint blocks (docs/planning.md, section 1).
 
 Run: ``MPLBACKEND=Agg .venv/bin/python benchmarks/bench_ocp.py`` (about a minute).
 """
@@ -119,6 +120,7 @@ def _ours(source, *, limits=None, warm_start=None, repeat: int = 1):
 
 def _row(name: str, plan, wall: float, force_max: float | None, extra: str = "") -> dict:
     s = plan.solution
+    extra = f"{extra}; blocks in the NLP: {', '.join(s.blocks) or 'none'}".lstrip("; ")
     return {"case": name, "build": s.build_time, "solve": s.solve_time, "iter": s.iterations,
             "wall": wall, "force_max": force_max, "peak": float(plan.dense.F.max()),
             "objective": s.objective, "status": s.status, "note": extra}

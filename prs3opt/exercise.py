@@ -234,6 +234,10 @@ class OcpOptions(_Model):
     """Weight of the jerk regularisation (relative to the main objective)."""
     max_stretch: Annotated[float, Field(ge=1, le=100)] = 3.0
     """shaped: largest duration as a multiple of the reference's duration."""
+    max_progress: Annotated[float, Field(ge=1.0, le=100.0)] = 2.0
+    """time_optimal, shaped: largest advance of the path parameter sigma in one interval, as
+    a multiple of T_ref / N (keeps the check points dense along the path where the path
+    stands still, e.g. in rests, and sigma would otherwise race past them)."""
     hessian: Literal["auto", "exact", "gauss-newton", "limited-memory"] = "auto"
     """IPOPT's Hessian of the Lagrangian: ``exact`` (second derivatives, the NLP expanded to
     scalar operations), ``gauss-newton`` (the objective's Hessian only, the constraints'
@@ -243,6 +247,15 @@ class OcpOptions(_Model):
     """Largest number of IPOPT iterations."""
     tolerance: Positive = 1e-8
     """IPOPT's convergence tolerance."""
+    transcription: Literal["auto", "bspline", "multiple_shooting_jerk"] = "auto"
+    """The NLP's transcription: ``bspline`` (control points of a uniform cubic B-spline,
+    no continuity constraints), ``multiple_shooting_jerk`` (states at the nodes, jerk per
+    interval, exact continuity constraints); both give the same piecewise cubics.
+    ``auto``: ``bspline``."""
+    screening: bool = True
+    """Leave blocks of path constraints far from their limits out of the NLP (``track`` and
+    ``shaped``); every block left out is checked on the OCP grid after the solve and joins
+    the NLP (solved again from the solution) when it comes near its limit."""
 
 
 class VerifyOptions(_Model):

@@ -61,6 +61,9 @@ __all__ = [
     "JointTrajectory",
     "PathTrajectory",
     "TRANSCRIPTIONS",
+    "BSplineJerk",
+    "RowBlock",
+    "transcription_for",
     "load_function",
     "solve_ocp",
     "check_feasibility",
@@ -230,78 +233,103 @@ class PathTrajectory:
 
 
 # ====================================================================== constraint rows
-#: The pointwise rows that depend on the motion's derivatives (checked at the midpoints too).
-_MOTION_ROWS = ("force", "slider_velocity", "slider_acceleration", "slider_jerk",
-                "platform_speed")
+@dataclass(frozen=True)
+class RowBlock:
+    """One block of pointwise constraint rows: one limit, evaluated along the grid.
+
+    Attributes
+    ----------
+    name : str
+        The limit's key (``force``, ``slider_velocity``, ..., ``range_of_motion``).
+    size : int
+        Rows per grid point.
+    motion : bool
+        True when the rows depend on the motion's derivatives (forces, slider rates,
+        platform speed): they are constrained at the interval midpoints too, besides the
+        nodes (the pose-only rows at the nodes; the dense check covers them in between).
+    """
+
+    name: str
+    size: int
+    motion: bool
 
 
-def _rows(problem: OcpProblem) -> list[tuple[str, int]]:
-    """Names and sizes of the pointwise constraint blocks."""
-    rows = [("force", 3), ("slider_velocity", 3), ("slider_acceleration", 3),
-            ("slider_jerk", 3), ("platform_speed", 1)]
-    if not problem.is_path_mode:
-        rows += [("stroke", 3), ("link_angle_max", 3), ("spherical_cone", 3),
-                 ("root_argument", 3), ("range_of_motion", 2)]
-    return rows
+_JOINT_BLOCKS = (
+    RowBlock("force", 3, True), RowBlock("slider_velocity", 3, True),
+    RowBlock("slider_acceleration", 3, True), RowBlock("slider_jerk", 3, True),
+    RowBlock("platform_speed", 1, True), RowBlock("stroke", 3, False),
+    RowBlock("link_angle_max", 3, False), RowBlock("spherical_cone", 3, False),
+    RowBlock("root_argument", 3, False), RowBlock("range_of_motion", 2, False),
+)
+#: The path modes keep the reference's poses (checked before the solve): motion rows only.
+_PATH_BLOCKS = _JOINT_BLOCKS[:5]
+
+
+def all_blocks(problem: OcpProblem) -> tuple[RowBlock, ...]:
+    """Every block of pointwise rows the mode knows, in the NLP's order."""
+    return _PATH_BLOCKS if problem.is_path_mode else _JOINT_BLOCKS
 
 
 def _inf3(v: float | None) -> tuple[float, float]:
     return (-np.inf, np.inf) if v is None else (-float(v), float(v))
 
 
-def row_bounds(problem: OcpProblem) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper bounds of the pointwise rows (inf where a limit is dropped)."""
+def block_bounds(problem: OcpProblem, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of one block's rows (inf where a limit is dropped).
+
+    The actuator and rate limits are backed off by :data:`BACKOFF` (relative); the
+    pose-only limits are used as they are.
+    """
     lim = problem.limits
     shrink = 1.0 - BACKOFF
-    f_lo, f_hi = (np.asarray(b, dtype=float) for b in lim.force_bounds())
-    both = np.isfinite(f_lo) & np.isfinite(f_hi)
-    mid = np.where(both, 0.5 * (np.where(both, f_lo, 0.0) + np.where(both, f_hi, 0.0)), 0.0)
-    lo = [mid + (f_lo - mid) * shrink]
-    hi = [mid + (f_hi - mid) * shrink]
-    for key in ("slider_velocity", "slider_acceleration", "slider_jerk"):
-        a, b = _inf3(getattr(lim, key))
-        lo.append(np.full(3, a * shrink))
-        hi.append(np.full(3, b * shrink))
-    w = lim.platform_speed
-    lo.append(np.array([-np.inf]))
-    hi.append(np.array([np.inf if w is None else (w * shrink) ** 2]))
-    if not problem.is_path_mode:
-        lo.append(np.full(3, lim.stroke_min))
-        hi.append(np.full(3, lim.stroke_max))
+    if name == "force":
+        f_lo, f_hi = (np.asarray(b, dtype=float) for b in lim.force_bounds())
+        both = np.isfinite(f_lo) & np.isfinite(f_hi)
+        mid = np.where(both, 0.5 * (np.where(both, f_lo, 0.0) + np.where(both, f_hi, 0.0)),
+                       0.0)
+        return mid + (f_lo - mid) * shrink, mid + (f_hi - mid) * shrink
+    if name in ("slider_velocity", "slider_acceleration", "slider_jerk"):
+        a, b = _inf3(getattr(lim, name))
+        return np.full(3, a * shrink), np.full(3, b * shrink)
+    if name == "platform_speed":
+        w = lim.platform_speed
+        return np.array([-np.inf]), np.array([np.inf if w is None else (w * shrink) ** 2])
+    if name == "stroke":
+        return np.full(3, lim.stroke_min), np.full(3, lim.stroke_max)
+    if name == "link_angle_max":
         a, b = _inf3(lim.link_angle_max)
-        lo.append(np.full(3, a))
-        hi.append(np.full(3, b))
+        return np.full(3, a), np.full(3, b)
+    if name == "spherical_cone":
         cone = np.inf if lim.spherical_cone is None else lim.spherical_cone
-        lo.append(np.full(3, -np.inf))
-        hi.append(np.full(3, cone))
-        lo.append(np.zeros(3))
-        hi.append(np.full(3, np.inf))
+        return np.full(3, -np.inf), np.full(3, cone)
+    if name == "root_argument":
+        return np.zeros(3), np.full(3, np.inf)
+    if name == "range_of_motion":
         rom = problem.rom or ((-np.inf, np.inf), (-np.inf, np.inf))
-        lo.append(np.array([rom[0][0], rom[1][0]]))
-        hi.append(np.array([rom[0][1], rom[1][1]]))
-    return np.concatenate(lo), np.concatenate(hi)
+        return np.array([rom[0][0], rom[1][0]]), np.array([rom[0][1], rom[1][1]])
+    raise KeyError(name)
 
 
-def _pointwise_joint(problem: OcpProblem) -> ca.Function:
-    """``g(q, dq, ddq, dddq, t)``: every pointwise constraint row (see :func:`_rows`)."""
+def blocks_in_force(problem: OcpProblem) -> tuple[str, ...]:
+    """The blocks with at least one finite bound (a dropped limit has no rows)."""
+    return tuple(b.name for b in all_blocks(problem)
+                 if np.isfinite(np.concatenate(block_bounds(problem, b.name))).any())
+
+
+def _pointwise_joint(problem: OcpProblem, q: Any, dq: Any, ddq: Any, dddq: Any,
+                     t: Any) -> dict[str, Any]:
+    """Every block's rows (symbolic) at one point of a joint-space motion."""
     robot = problem.robot
-    q, dq, ddq, dddq = (ca.SX.sym(n, 3) for n in ("q", "dq", "ddq", "dddq"))
-    t = ca.SX.sym("t")
     lv = load_function(problem)(t, q, dq)
-    force = robot.function("inverse_dynamics")(q, dq, ddq, lv)
     _h, dh, ddh, dddh, omega = robot.function("derivatives")(q, dq, ddq, dddq)
-    rows = [force, dh, ddh, dddh, ca.sumsqr(omega)]
+    rows = {"force": robot.function("inverse_dynamics")(q, dq, ddq, lv),
+            "slider_velocity": dh, "slider_acceleration": ddh, "slider_jerk": dddh,
+            "platform_speed": ca.sumsqr(omega)}
     if not problem.is_path_mode:
         kin = robot.function("kinematics")(q)
-        rows += [kin[3], kin[4], kin[6], kin[5], q[1:3]]
-    return ca.Function("pointwise", [q, dq, ddq, dddq, t], [ca.vertcat(*rows)])
-
-
-def _jerk_rows(problem: OcpProblem) -> ca.Function:
-    """``dddH(q, dq, ddq, dddq)``: the slider jerks alone."""
-    q, dq, ddq, dddq = (ca.SX.sym(n, 3) for n in ("q", "dq", "ddq", "dddq"))
-    out = problem.robot.function("derivatives")(q, dq, ddq, dddq)
-    return ca.Function("jerk", [q, dq, ddq, dddq], [out[3]])
+        rows.update(stroke=kin[3], link_angle_max=kin[4], spherical_cone=kin[6],
+                    root_argument=kin[5], range_of_motion=q[1:3])
+    return rows
 
 
 def _path_map(reference: Reference) -> ca.Function:
@@ -352,20 +380,18 @@ def path_coefficients(problem: OcpProblem, sigma: np.ndarray) -> np.ndarray:
     return np.hstack([m, c, d, g, v, a, e2 - e1, e1, (omega**2).sum(axis=1, keepdims=True)])
 
 
-def _pointwise_table(problem: OcpProblem) -> ca.Function:
-    """Pointwise rows of the path modes from B-spline tables of the path coefficients."""
+def _pointwise_table(problem: OcpProblem, s: ca.SX) -> dict[str, ca.SX]:
+    """The path modes' rows from B-spline tables of the path coefficients (symbolic)."""
     t_ref = problem.reference.duration
     grid = np.linspace(0.0, t_ref, max(int(np.ceil(t_ref / TABLE_STEP)), 8) + 1)
     coeff = path_coefficients(problem, grid)
     table = ca.interpolant("path_table", "bspline", [grid], coeff.T.ravel(order="F"))
-    s = ca.SX.sym("s", 4)
     sig, sd, sdd, sddd = s[0], s[1], s[2], s[3]
     k = table(sig)
     m, c, d, g, v, a, b, a1 = (k[3 * i: 3 * i + 3] for i in range(8))
-    rows = [m * sdd + c * sd**2 + d * sd + g, v * sd, v * sdd + a * sd**2,
-            v * sddd + b * sd * sdd + a1 * sd**3, k[24] * sd**2]
-    t = ca.SX.sym("t")
-    return ca.Function("pointwise", [s, t], [ca.vertcat(*rows)])
+    return {"force": m * sdd + c * sd**2 + d * sd + g, "slider_velocity": v * sd,
+            "slider_acceleration": v * sdd + a * sd**2,
+            "slider_jerk": v * sddd + b * sd * sdd + a1 * sd**3, "platform_speed": k[24] * sd**2}
 
 
 def hessian_mode(problem: OcpProblem) -> str:
@@ -385,7 +411,7 @@ def _compiled(funs: tuple[ca.Function, ...]) -> tuple[ca.Function, ...] | None:
 
     from prs3opt.model import cache_dir, find_compiler
 
-    h = hashlib.sha256(f"{ca.__version__}|ocp-pointwise".encode())
+    h = hashlib.sha256(f"{ca.__version__}|ocp-blocks".encode())
     for f in funs:
         h.update(f.serialize().encode())
     folder = cache_dir()
@@ -410,16 +436,18 @@ def _compiled(funs: tuple[ca.Function, ...]) -> tuple[ca.Function, ...] | None:
     return tuple(ca.external(f.name(), str(lib)) for f in funs)
 
 
-_EVALUATORS: OrderedDict[str, tuple[ca.Function, ca.Function]] = OrderedDict()
+_EVALUATORS: OrderedDict[str, dict[str, ca.Function]] = OrderedDict()
 
 
-def evaluators(problem: OcpProblem) -> tuple[ca.Function, ca.Function]:
-    """(pointwise rows, slider jerk rows) for the transcription.
+def evaluators(problem: OcpProblem) -> dict[str, ca.Function]:
+    """Every block's rows as a Function ``rows(state_block, t)``, by block name.
 
-    Symbolic (SX) Functions for the exact Hessian (IPOPT's NLP is expanded). For the
-    Gauss-Newton and limited-memory Hessians in ``track`` mode, compiled externals with
-    compiled Jacobians: their code depends on the robot and the load only, so one
-    compilation (about 4 s, cached on disk) serves every exercise. The path modes bake the
+    The state block is (x, dx, ddx, u) of the transcription: q, dq, ddq and the jerk in
+    ``track``, sigma and its three rates in the path modes. Symbolic (SX) Functions for the
+    exact Hessian (IPOPT's NLP is expanded). For the Gauss-Newton and limited-memory
+    Hessians in ``track`` mode, compiled externals with compiled Jacobians: their code
+    depends on the robot and the load only, so one compilation (a few seconds, cached on
+    disk) serves every exercise, whichever blocks an NLP uses. The path modes bake the
     reference's path tables into the functions, so they stay on CasADi's virtual machine
     (a compilation per exercise would cost more than it saves: 1.8 s against 5.6 s for a
     first plan of the default exercise).
@@ -427,36 +455,121 @@ def evaluators(problem: OcpProblem) -> tuple[ca.Function, ca.Function]:
     key = f"{hessian_mode(problem)}|{problem.key}"
     if problem.key and key in _EVALUATORS:
         return _EVALUATORS[key]
-    pair = (_pointwise_symbolic(problem), _jerk_symbolic(problem))
+    funs = _block_symbolic(problem)
     if hessian_mode(problem) != "exact" and not problem.is_path_mode:
-        pair = _compiled(pair) or pair
+        compiled = _compiled(tuple(funs.values()))
+        if compiled is not None:
+            funs = dict(zip(funs, compiled, strict=True))
     if problem.key:
-        _EVALUATORS[key] = pair
+        _EVALUATORS[key] = funs
         while len(_EVALUATORS) > _CACHE_SIZE:
             _EVALUATORS.popitem(last=False)
-    return pair
+    return funs
 
 
-def _jerk_symbolic(problem: OcpProblem) -> ca.Function:
-    """``jerk(s, t)``: the slider jerk rows from a state block (as :func:`_pointwise`)."""
-    s = ca.SX.sym("s", 12 if not problem.is_path_mode else 4)
+def _block_symbolic(problem: OcpProblem) -> dict[str, ca.Function]:
+    """``rows_<block>(state_block, t)`` for every block of the mode (SX Functions)."""
+    s = ca.SX.sym("s", 4 if problem.is_path_mode else 12)
     t = ca.SX.sym("t")
-    if problem.is_path_mode:
-        out = _pointwise_symbolic(problem)(s, t)[9:12]
-    else:
-        out = _jerk_rows(problem)(s[0:3], s[3:6], s[6:9], s[9:12])
-    return ca.Function("jerk_rows", [s, t], [out])
-
-
-def _pointwise_symbolic(problem: OcpProblem) -> ca.Function:
-    """``g(state_block, t)``: the pointwise rows, from (x, dx, ddx, u) of the transcription."""
     if problem.is_path_mode and time_invariant_load(problem):
-        return _pointwise_table(problem)
-    s = ca.SX.sym("s", 12 if not problem.is_path_mode else 4)
-    t = ca.SX.sym("t")
-    joint = _path_map(problem.reference)(s) if problem.is_path_mode else (
-        s[0:3], s[3:6], s[6:9], s[9:12])
-    return ca.Function("pointwise", [s, t], [_pointwise_joint(problem)(*joint, t)])
+        rows = _pointwise_table(problem, s)
+    else:
+        joint = _path_map(problem.reference)(s) if problem.is_path_mode else (
+            s[0:3], s[3:6], s[6:9], s[9:12])
+        rows = _pointwise_joint(problem, *joint, t)
+    return {b.name: ca.Function(f"rows_{b.name}", [s, t], [rows[b.name]])
+            for b in all_blocks(problem)}
+
+
+def grid_states(nodes: np.ndarray, jerk: np.ndarray, duration: float
+                ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The transcription's check points of a numeric solution: states and times.
+
+    Returns ``{"nodes": (S, t), "mid": (S, t), "ends": (S, t)}`` with S the stacked
+    (x, dx, ddx, u) columns: at the nodes with the interval's control that follows
+    (the last node with the last control), at the interval midpoints, and at each
+    interval's end with that interval's control.
+    """
+    n_int = jerk.shape[1]
+    n = jerk.shape[0]
+    h = duration / n_int
+    x, v, a = nodes[:n], nodes[n:2 * n], nodes[2 * n:]
+    mid = MultipleShootingJerk._flow(x[:, :-1], v[:, :-1], a[:, :-1], jerk, h / 2)
+    tn = np.arange(n_int + 1) * h
+    return {"nodes": (np.vstack([nodes, np.hstack([jerk, jerk[:, -1:]])]), tn),
+            "mid": (np.vstack([*mid, jerk]), (np.arange(n_int) + 0.5) * h),
+            "quarters": (np.hstack([np.vstack([*MultipleShootingJerk._flow(
+                x[:, :-1], v[:, :-1], a[:, :-1], jerk, f * h), jerk]) for f in (0.25, 0.75)]),
+                np.concatenate([(np.arange(n_int) + f) * h for f in (0.25, 0.75)])),
+            "ends": (np.vstack([nodes[:, 1:], jerk]), tn[1:])}
+
+
+def _points(problem: OcpProblem, block: RowBlock) -> tuple[str, ...]:
+    """Where a block is constrained: see :class:`RowBlock`; the jerk also at interval ends
+    (the control is discontinuous at the nodes). In ``time_optimal`` the motion rows also
+    at the interval quarters: there limits bind over whole stretches of the path, and
+    between check points the rows bulge past them by the square of the spacing."""
+    where = ("nodes", "mid") if block.motion else ("nodes",)
+    if block.motion and problem.mode == "time_optimal":
+        where += ("quarters",)
+    if block.name == "slider_jerk":
+        where += ("ends",)
+    return where
+
+
+# ====================================================================== screening
+#: A block joins the NLP when, at the initial guess, one of its rows comes within this
+#: fraction of its scale from a bound (see :func:`block_margins`).
+SCREEN_GUESS = 0.15
+#: After a solve, a block left out joins (and the NLP is solved again from the solution)
+#: when one of its rows comes within this fraction of its scale from a bound.
+SCREEN_SOLUTION = 0.05
+
+
+def block_margins(problem: OcpProblem, nodes: np.ndarray, jerk: np.ndarray, duration: float,
+                  names: tuple[str, ...]) -> dict[str, float]:
+    """The smallest relative margin of each named block over the transcription's points.
+
+    The margin of a row is its distance to the nearest finite bound over a scale: the
+    bound's span when both bounds are finite, else the bound's magnitude (or the row's
+    largest magnitude on the grid when the bound is 0). Negative: the row is violated.
+    """
+    evs = evaluators(problem)
+    pts = grid_states(np.asarray(nodes, dtype=float), np.asarray(jerk, dtype=float),
+                      float(duration))
+    byname = {b.name: b for b in all_blocks(problem)}
+    out: dict[str, float] = {}
+    for name in names:
+        where = _points(problem, byname[name])
+        s = np.hstack([pts[k][0] for k in where])
+        t = np.concatenate([pts[k][1] for k in where])
+        g = np.asarray(evs[name].map(s.shape[1])(s, t[None, :]))
+        lo, hi = block_bounds(problem, name)
+        out[name] = _relative_margin(g, lo, hi)
+    return out
+
+
+def _relative_margin(g: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    big = np.max(np.abs(g), axis=1)
+    both = np.isfinite(lo) & np.isfinite(hi)
+    worst = np.inf
+    for bound, dist in ((lo, g - lo[:, None]), (hi, hi[:, None] - g)):
+        fin = np.isfinite(bound)
+        scale = np.where(both, hi - lo, np.where(np.abs(bound) > 0, np.abs(bound), big))
+        scale = np.where(fin & (scale > 0), scale, 1.0)
+        rel = np.where(fin[:, None], dist / scale[:, None], np.inf)
+        worst = min(worst, float(np.min(rel)))
+    return worst
+
+
+def _screened(problem: OcpProblem, guess: tuple) -> tuple[str, ...]:
+    """The blocks to start from: those near a bound at the guess (all, when screening is
+    off or in ``time_optimal``, whose solution moves far from its reference timing)."""
+    names = blocks_in_force(problem)
+    if not problem.options.screening or problem.mode == "time_optimal":
+        return names
+    margins = block_margins(problem, *guess, names)
+    return tuple(n for n in names if margins[n] < SCREEN_GUESS)
 
 
 # ====================================================================== transcriptions
@@ -466,11 +579,11 @@ class Built:
 
     nlp: dict[str, ca.MX]
     bounds: ca.Function  # p -> (lbg, ubg)
-    unpack: ca.Function  # w -> (nodes, jerk, duration)
-    pack: ca.Function  # (nodes, jerk, duration) -> w
     n_w: int
     n_p: int
-    row_names: list[tuple[str, int]]
+    blocks: tuple[str, ...]
+    #: (name, rows) of the constraint vector g in order: "dynamics", the blocks, "boundary".
+    segments: list[tuple[str, int]]
     solvers: dict[str, ca.Function] = field(default_factory=dict)
     build_time: float = 0.0
 
@@ -482,12 +595,13 @@ class Transcription(ABC):
     name: str = ""
 
     @abstractmethod
-    def build(self, problem: OcpProblem) -> Built:
-        """Build the NLP (variables, objective, dynamics, path and boundary constraints)."""
+    def build(self, problem: OcpProblem, blocks: tuple[str, ...]) -> Built:
+        """Build the NLP (variables, objective, dynamics, the named blocks of path
+        constraints and the boundary constraints)."""
 
     @abstractmethod
-    def initial_guess(self, problem: OcpProblem, previous: Any = None) -> tuple:
-        """(nodes, jerk, duration) to start from: the reference, or an earlier trajectory."""
+    def initial_guess(self, problem: OcpProblem, previous: Any = None) -> np.ndarray:
+        """The NLP's variables to start from: the reference, or an earlier trajectory."""
 
     @abstractmethod
     def trajectory(self, problem: OcpProblem, nodes: np.ndarray, jerk: np.ndarray,
@@ -495,7 +609,17 @@ class Transcription(ABC):
         """The continuous trajectory of a solution, interpolated as the NLP integrates it."""
 
     @abstractmethod
-    def parameters(self, problem: OcpProblem) -> np.ndarray:
+    def guess_states(self, problem: OcpProblem, previous: Any = None) -> tuple:
+        """(nodes, jerk, duration): the reference's (or an earlier trajectory's) states at
+        the nodes and jerks at the midpoints, at rest at both ends; the blocks of path
+        constraints are screened on them."""
+
+    @abstractmethod
+    def unpack(self, problem: OcpProblem, w: np.ndarray) -> tuple:
+        """(nodes, jerk, duration) of the NLP's variable vector."""
+
+    @abstractmethod
+    def parameters(self, problem: OcpProblem, blocks: tuple[str, ...]) -> np.ndarray:
         """The numeric parameter vector (limits and reference samples) of a problem."""
 
 
@@ -504,7 +628,8 @@ class MultipleShootingJerk(Transcription):
 
     The continuity constraints are the exact flow of x''' = u over one interval h,
     x+ = x + h v + h^2/2 a + h^3/6 u, v+ = v + h a + h^2/2 u, a+ = a + h u; the trajectory
-    between nodes is therefore the cubic that :class:`PiecewiseCubic` evaluates.
+    between nodes is therefore the cubic that :class:`PiecewiseCubic` evaluates. Each block
+    of path constraints is one mapped Function call over its points (see :func:`_points`).
     """
 
     name = "multiple_shooting_jerk"
@@ -515,85 +640,94 @@ class MultipleShootingJerk(Transcription):
         return problem.options.intervals, (1 if problem.is_path_mode else 3)
 
     @staticmethod
-    def _flow(x: ca.MX, v: ca.MX, a: ca.MX, u: ca.MX, h: Any) -> tuple[ca.MX, ca.MX, ca.MX]:
+    def _flow(x: Any, v: Any, a: Any, u: Any, h: Any) -> tuple[Any, Any, Any]:
         return (x + h * v + h**2 / 2 * a + h**3 / 6 * u, v + h * a + h**2 / 2 * u, a + h * u)
 
-    def build(self, problem: OcpProblem) -> Built:  # noqa: D102
-        start = time.perf_counter()
+    def _decision(self, problem: OcpProblem, opti: ca.Opti, ref: ca.MX) -> tuple:
+        """The NLP's variables: (w, nodes, jerk, duration, h), with the dynamics added."""
         n_int, n = self._sizes(problem)
-        names = _rows(problem)
-        n_rows = sum(s for _, s in names)
-        t_ref = problem.reference.duration
-        opti = ca.Opti()
-        # ---- variables
         n_w = 3 * n * (n_int + 1) + n * n_int + 1
         w = opti.variable(n_w)
         nodes = ca.reshape(w[: 3 * n * (n_int + 1)], 3 * n, n_int + 1)
         jerk = ca.reshape(w[3 * n * (n_int + 1): n_w - 1], n, n_int)
         duration = w[n_w - 1]
+        h = self._step(problem, duration)
+        x, v, a = nodes[:n, :], nodes[n: 2 * n, :], nodes[2 * n:, :]
+        xn, vn, an = self._flow(x[:, :-1], v[:, :-1], a[:, :-1], jerk, h)
+        opti.subject_to(ca.vertcat(xn, vn, an) == nodes[:, 1:])
+        return w, nodes, jerk, duration, h
+
+    @staticmethod
+    def _step(problem: OcpProblem, duration: ca.MX) -> Any:
+        """The interval length; in track the duration is the reference's (a constant keeps
+        the dynamics linear)."""
+        t_ref = problem.reference.duration
+        return (t_ref if problem.mode == "track" else duration) / problem.options.intervals
+
+    def build(self, problem: OcpProblem, blocks: tuple[str, ...]) -> Built:  # noqa: D102
+        start = time.perf_counter()
+        n_int, n = self._sizes(problem)
+        used = [b for b in all_blocks(problem) if b.name in blocks]
+        n_rows = sum(b.size for b in used)
+        t_ref = problem.reference.duration
+        opti = ca.Opti()
         n_p = 2 * n_rows + 6 * (n_int + 1) + 3 * n_int
         p = opti.parameter(n_p)
-        lo, hi = p[:n_rows], p[n_rows: 2 * n_rows]
         ref = ca.reshape(p[2 * n_rows: 2 * n_rows + 6 * (n_int + 1)], 6, n_int + 1)
         ref_jerk = ca.reshape(p[2 * n_rows + 6 * (n_int + 1):], 3, n_int)
-        h = duration / n_int
+        # ---- variables and dynamics
+        w, nodes, jerk, duration, h = self._decision(problem, opti, ref)
+        segments = [("dynamics", opti.ng)]
         x, v, a = nodes[:n, :], nodes[n: 2 * n, :], nodes[2 * n:, :]
         # ---- objective
         opti.minimize(self._objective(problem, x, jerk, ref, ref_jerk, duration, t_ref))
-        # ---- dynamics (exact flow)
-        xn, vn, an = self._flow(x[:, :-1], v[:, :-1], a[:, :-1], jerk, h)
-        opti.subject_to(ca.vertcat(xn, vn, an) == nodes[:, 1:])
-        # ---- path constraints at nodes, midpoints and interval ends
+        # ---- path constraints, one mapped call per block over its points
         xm, vm, am = self._flow(x[:, :-1], v[:, :-1], a[:, :-1], jerk, h / 2)
-        u_nodes = ca.horzcat(jerk, jerk[:, -1])
-        states = [ca.vertcat(x, v, a, u_nodes), ca.vertcat(xm, vm, am, jerk)]
-        times = [ca.DM(np.arange(n_int + 1)).T * h, (ca.DM(np.arange(n_int)).T + 0.5) * h]
-        g = self._pointwise(problem, states, times)
-        # every row at the nodes; at the midpoints the rows of the motion's derivatives
-        # (forces, slider rates, platform speed: 13 rows), which vary fastest in an interval;
-        # the pose-only rows (stroke, link angle, cone, reach, range of motion) at the nodes,
-        # the dense check covering them in between
-        n_dyn = sum(size for key, size in names if key in _MOTION_ROWS)
-        g_nodes, g_mid = g[:, : n_int + 1], g[:n_dyn, n_int + 1:]
-        opti.subject_to(opti.bounded(ca.repmat(lo, 1, n_int + 1), g_nodes,
-                                     ca.repmat(hi, 1, n_int + 1)))
-        opti.subject_to(opti.bounded(ca.repmat(lo[:n_dyn], 1, n_int), g_mid,
-                                     ca.repmat(hi[:n_dyn], 1, n_int)))
-        jrow = slice(9, 12)
-        ends = ca.vertcat(x[:, 1:], v[:, 1:], a[:, 1:], jerk)
-        gj = self._jerk(problem, ends, times[0][:, 1:])
-        opti.subject_to(opti.bounded(ca.repmat(lo[jrow], 1, n_int), gj,
-                                     ca.repmat(hi[jrow], 1, n_int)))
+        tn = ca.DM(np.arange(n_int + 1)).T * h
+        pts = {"nodes": (ca.vertcat(nodes, ca.horzcat(jerk, jerk[:, -1])), tn),
+               "mid": (ca.vertcat(xm, vm, am, jerk), (ca.DM(np.arange(n_int)).T + 0.5) * h),
+               "quarters": (ca.horzcat(*(ca.vertcat(*self._flow(
+                   x[:, :-1], v[:, :-1], a[:, :-1], jerk, f * h), jerk) for f in (0.25, 0.75))),
+                   ca.horzcat(*((ca.DM(np.arange(n_int)).T + f) * h for f in (0.25, 0.75)))),
+               "ends": (ca.vertcat(nodes[:, 1:], jerk), tn[:, 1:])}
+        evs = evaluators(problem)
+        offset = 0
+        for block in used:
+            where = _points(problem, block)
+            s = ca.horzcat(*(pts[k][0] for k in where))
+            t = ca.horzcat(*(pts[k][1] for k in where))
+            g = evs[block.name].map(s.shape[1])(s, t)
+            lo = p[offset: offset + block.size]
+            hi = p[n_rows + offset: n_rows + offset + block.size]
+            offset += block.size
+            opti.subject_to(opti.bounded(ca.repmat(lo, 1, s.shape[1]), g,
+                                         ca.repmat(hi, 1, s.shape[1])))
+            segments.append((block.name, block.size * s.shape[1]))
         # ---- boundary conditions and mode constraints
+        n_before = opti.ng
         self._boundary(problem, opti, x, v, a, ref, duration, t_ref)
+        segments.append(("boundary", opti.ng - n_before))
         built = Built(
             nlp={"x": w, "p": p, "f": opti.f, "g": opti.g},
             bounds=ca.Function("bounds", [p], [opti.lbg, opti.ubg]),
-            unpack=ca.Function("unpack", [w], [nodes, jerk, duration]),
-            pack=self._pack_function(n, n_int),
-            n_w=n_w, n_p=n_p, row_names=names,
+            n_w=w.shape[0], n_p=n_p, blocks=tuple(b.name for b in used), segments=segments,
         )
         built.build_time = time.perf_counter() - start
         return built
 
-    @staticmethod
-    def _pack_function(n: int, n_int: int) -> ca.Function:
-        nodes = ca.MX.sym("nodes", 3 * n, n_int + 1)
-        jerk = ca.MX.sym("jerk", n, n_int)
-        dur = ca.MX.sym("T")
-        return ca.Function("pack", [nodes, jerk, dur], [ca.vertcat(ca.vec(nodes), ca.vec(jerk),
-                                                                  dur)])
+    def pack(self, nodes: np.ndarray, jerk: np.ndarray, duration: float) -> np.ndarray:
+        """The NLP's variable vector of (nodes, jerk, duration) (column-major, as CasADi)."""
+        return np.concatenate([np.asarray(nodes, dtype=float).ravel(order="F"),
+                               np.asarray(jerk, dtype=float).ravel(order="F"),
+                               [float(duration)]])
 
-    @staticmethod
-    def _jerk(problem: OcpProblem, s: ca.MX, t: ca.MX) -> ca.MX:
-        """Slider jerk rows at a (4 n, M) block of states and controls."""
-        return evaluators(problem)[1].map(s.shape[1])(s, t)
-
-    @staticmethod
-    def _pointwise(problem: OcpProblem, states: list[ca.MX], times: list[ca.MX]) -> ca.MX:
-        s = ca.horzcat(*states)
-        t = ca.horzcat(*times)
-        return evaluators(problem)[0].map(s.shape[1])(s, t)
+    def unpack(self, problem: OcpProblem, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """(nodes (3 n, N + 1), jerk (n, N), duration s) of the NLP's variable vector."""
+        n_int, n = self._sizes(problem)
+        w = np.asarray(w, dtype=float).ravel()
+        k = 3 * n * (n_int + 1)
+        return (w[:k].reshape(3 * n, n_int + 1, order="F"),
+                w[k: k + n * n_int].reshape(n, n_int, order="F"), float(w[-1]))
 
     @staticmethod
     def _objective(problem: OcpProblem, x: ca.MX, jerk: ca.MX, ref: ca.MX, ref_jerk: ca.MX,
@@ -615,19 +749,33 @@ class MultipleShootingJerk(Transcription):
         h = duration / n_int
         return duration / t_ref + opt.jerk_weight * ca.sumsqr(jerk * h**3 / t_ref)
 
-    @staticmethod
-    def _boundary(problem: OcpProblem, opti: ca.Opti, x: ca.MX, v: ca.MX, a: ca.MX, ref: ca.MX,
-                  duration: ca.MX, t_ref: float) -> None:
+    def _boundary(self, problem: OcpProblem, opti: ca.Opti, x: ca.MX, v: ca.MX, a: ca.MX,
+                  ref: ca.MX, duration: ca.MX, t_ref: float) -> None:
+        """At rest at both ends, on the reference's end poses; the mode's constraints."""
         for k in (0, -1):
             opti.subject_to(v[:, k] == 0)
             opti.subject_to(a[:, k] == 0)
         if problem.mode == "track":
             opti.subject_to(x[:, 0] == ref[0:3, 0])
             opti.subject_to(x[:, -1] == ref[0:3, -1])
+        else:
+            opti.subject_to(x[0, 0] == 0)
+            opti.subject_to(x[0, -1] == t_ref)
+        self._mode_constraints(problem, opti, x, v, duration, t_ref)
+
+    @staticmethod
+    def _mode_constraints(problem: OcpProblem, opti: ca.Opti, x: ca.MX, v: ca.MX,
+                          duration: ca.MX, t_ref: float) -> None:
+        """track: the reference's duration; path modes: sigma never runs backwards
+        (shaped: nor faster than the reference), advances at most ``ocp.max_progress``
+        times T_ref / N per interval (so the check points resolve the path as finely as a
+        uniform grid would, also where the path stands still and sigma would race), and
+        the duration's bounds."""
+        if problem.mode == "track":
             opti.subject_to(duration == t_ref)
             return
-        opti.subject_to(x[0, 0] == 0)
-        opti.subject_to(x[0, -1] == t_ref)
+        n_int = problem.options.intervals
+        opti.subject_to(x[:, 1:] - x[:, :-1] <= problem.options.max_progress * t_ref / n_int)
         opti.subject_to(v >= 0)
         if problem.mode == "shaped":
             opti.subject_to(v <= 1)
@@ -636,8 +784,10 @@ class MultipleShootingJerk(Transcription):
             opti.subject_to(opti.bounded(1e-3 * t_ref, duration, 100 * t_ref))
 
     # ------------------------------------------------------------------ numbers
-    def parameters(self, problem: OcpProblem) -> np.ndarray:  # noqa: D102
-        lo, hi = row_bounds(problem)
+    def parameters(self, problem: OcpProblem, blocks: tuple[str, ...]) -> np.ndarray:  # noqa: D102
+        pairs = [block_bounds(problem, b.name) for b in all_blocks(problem) if b.name in blocks]
+        lo = np.concatenate([b[0] for b in pairs]) if pairs else np.zeros(0)
+        hi = np.concatenate([b[1] for b in pairs]) if pairs else np.zeros(0)
         n_int, _ = self._sizes(problem)
         t_ref = problem.reference.duration
         t = np.linspace(0.0, t_ref, n_int + 1)
@@ -646,7 +796,10 @@ class MultipleShootingJerk(Transcription):
         jm = problem.reference.evaluate(tm)[3]
         return np.concatenate([lo, hi, np.hstack([q, dq]).ravel(), jm.ravel()])
 
-    def initial_guess(self, problem: OcpProblem, previous: Any = None) -> tuple:  # noqa: D102
+    def initial_guess(self, problem: OcpProblem, previous: Any = None) -> np.ndarray:  # noqa: D102
+        return self.pack(*self.guess_states(problem, previous))
+
+    def guess_states(self, problem: OcpProblem, previous: Any = None) -> tuple:  # noqa: D102
         n_int, n = self._sizes(problem)
         t_ref = problem.reference.duration
         if previous is not None:
@@ -682,8 +835,103 @@ class MultipleShootingJerk(Transcription):
         return JointTrajectory(cubic)
 
 
+def _spline_states(c: Any, h: Any, n_int: int) -> tuple[Any, Any]:
+    """Nodes (x, dx, ddx stacked) and per-interval jerk of a uniform cubic B-spline.
+
+    ``c`` (n, N + 3) holds the control points (NumPy or CasADi); the spline's segment k
+    uses c_k..c_k+3: at its start x = (c_k + 4 c_k+1 + c_k+2) / 6,
+    dx = (c_k+2 - c_k) / (2 h), ddx = (c_k - 2 c_k+1 + c_k+2) / h^2, and its jerk is
+    (c_k+3 - 3 c_k+2 + 3 c_k+1 - c_k) / h^3.
+    """
+    c0, c1, c2 = c[:, 0:n_int + 1], c[:, 1:n_int + 2], c[:, 2:n_int + 3]
+    x = (c0 + 4 * c1 + c2) / 6
+    v = (c2 - c0) / (2 * h)
+    a = (c0 - 2 * c1 + c2) / h**2
+    u = (c[:, 3:n_int + 3] - 3 * c[:, 2:n_int + 2] + 3 * c[:, 1:n_int + 1] - c[:, 0:n_int]) / h**3
+    if isinstance(c, ca.MX):
+        return ca.vertcat(x, v, a), u
+    return np.vstack([x, v, a]), u
+
+
+class BSplineJerk(MultipleShootingJerk):
+    """A uniform cubic B-spline with a knot at every node.
+
+    Its trajectories are exactly those of :class:`MultipleShootingJerk` (C2 piecewise
+    cubics with knots at the nodes: piecewise-constant jerk), with control points as the
+    only variables and no continuity constraints. Three equal control points at each end
+    make the spline start and end at rest on the end pose (the reference's in ``track``,
+    sigma = 0 and T_ref in the path modes), so the N - 3 interior control points per
+    coordinate are free: n (N - 3) + 1 variables against 4 n N + 3 n + 1. The path
+    constraints, objective and mode constraints are the same expressions, applied to the
+    nodes and jerks the control points define.
+    """
+
+    name = "bspline"
+
+    def _ends(self, problem: OcpProblem, ref: Any = None) -> tuple[Any, Any]:
+        """The end control points (n,): the reference's end poses, or sigma's 0 and T_ref."""
+        if problem.is_path_mode:
+            return np.zeros(1), np.full(1, problem.reference.duration)
+        if ref is not None:
+            return ref[0:3, 0], ref[0:3, -1]
+        q = problem.reference.evaluate(np.array([0.0, problem.reference.duration]))[0]
+        return q[0], q[1]
+
+    def _decision(self, problem: OcpProblem, opti: ca.Opti, ref: ca.MX) -> tuple:  # noqa: D102
+        n_int, n = self._sizes(problem)
+        w = opti.variable(n * (n_int - 3) + 1)
+        start, end = (ca.DM(e) if isinstance(e, np.ndarray) else e
+                      for e in self._ends(problem, ref))
+        c = ca.horzcat(ca.repmat(start, 1, 3), ca.reshape(w[:-1], n, n_int - 3),
+                       ca.repmat(end, 1, 3))
+        duration = w[-1]
+        h = self._step(problem, duration)
+        nodes, jerk = _spline_states(c, h, n_int)
+        return w, nodes, jerk, duration, h
+
+    def _boundary(self, problem: OcpProblem, opti: ca.Opti, x: ca.MX, v: ca.MX, a: ca.MX,
+                  ref: ca.MX, duration: ca.MX, t_ref: float) -> None:
+        # the ends hold by construction; the mode's constraints at the interior nodes
+        self._mode_constraints(problem, opti, x, v[:, 1:-1], duration, t_ref)
+
+    def _control_points(self, problem: OcpProblem, w: np.ndarray) -> np.ndarray:
+        n_int, n = self._sizes(problem)
+        start, end = self._ends(problem)
+        inner = np.asarray(w, dtype=float).ravel()[:-1].reshape(n, n_int - 3, order="F")
+        return np.hstack([np.repeat(np.reshape(start, (n, 1)), 3, axis=1), inner,
+                          np.repeat(np.reshape(end, (n, 1)), 3, axis=1)])
+
+    def unpack(self, problem: OcpProblem, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:  # noqa: D102
+        n_int, _ = self._sizes(problem)
+        duration = float(np.asarray(w).ravel()[-1])
+        h = (problem.reference.duration if problem.mode == "track" else duration) / n_int
+        nodes, jerk = _spline_states(self._control_points(problem, w), h, n_int)
+        return nodes, jerk, duration
+
+    def initial_guess(self, problem: OcpProblem, previous: Any = None) -> np.ndarray:
+        """The interior control points whose x, dx, ddx at the nodes fit the
+        multiple-shooting guess best in least squares (dx, ddx weighted by h, h^2)."""
+        nodes, _jerk, duration = self.guess_states(problem, previous)
+        n_int, n = self._sizes(problem)
+        k = np.arange(n_int + 1)
+        rows = np.zeros((3, n_int + 1, n_int + 3))
+        for i, stencil in enumerate(([1 / 6, 4 / 6, 1 / 6], [-0.5, 0.0, 0.5], [1.0, -2.0, 1.0])):
+            for j, value in enumerate(stencil):
+                rows[i, k, k + j] = value
+        rows = rows.reshape(3 * (n_int + 1), n_int + 3)
+        h = (problem.reference.duration if problem.mode == "track" else duration) / n_int
+        scale = (1.0, h, h**2)
+        target = np.vstack([nodes[i * n:(i + 1) * n].T * scale[i] for i in range(3)])
+        start, end = (np.reshape(e, (1, n)) for e in self._ends(problem))
+        fixed = rows[:, :3].sum(axis=1, keepdims=True) * start + rows[:, -3:].sum(
+            axis=1, keepdims=True) * end
+        inner = np.linalg.lstsq(rows[:, 3:-3], target - fixed, rcond=None)[0]
+        return np.concatenate([inner.T.ravel(order="F"), [duration]])
+
+
 #: The transcriptions by name.
-TRANSCRIPTIONS: dict[str, type[Transcription]] = {"multiple_shooting_jerk": MultipleShootingJerk}
+TRANSCRIPTIONS: dict[str, type[Transcription]] = {"multiple_shooting_jerk": MultipleShootingJerk,
+                                                  "bspline": BSplineJerk}
 
 
 # ====================================================================== solving
@@ -702,19 +950,28 @@ class OcpSolution:
     status : str
         IPOPT's return status.
     iterations : int
-        IPOPT's iteration count.
+        IPOPT's iteration count (summed over the screening rounds).
     solve_time : float
-        Wall time of the solve, s (excluding the build).
+        Wall time of the solve, s (excluding the build; summed over the rounds).
     build_time : float
         Wall time spent building the NLP and the solver for this solve, s (0 when reused).
     warm : bool
-        Whether the solve started from an earlier solution.
+        Whether the solve started from an earlier solution's primal and dual values.
     w, lam_g, lam_x : numpy.ndarray
         The primal solution and multipliers (for warm starts).
     key : str
         The structure key of the problem.
     stats : dict
         Selected solver statistics.
+    blocks : tuple of str
+        The blocks of path constraints in the final NLP.
+    screened : dict
+        The blocks left out of the NLP (far from their limits) and their smallest relative
+        margin on the transcription's points at the solution (see :func:`block_margins`).
+    rounds : int
+        Number of NLP solves (1 plus one per screening round that added blocks).
+    segments : list of (str, int)
+        The rows of the final NLP's constraint vector, in order (to carry multipliers over).
     """
 
     trajectory: JointTrajectory | PathTrajectory
@@ -730,6 +987,10 @@ class OcpSolution:
     lam_x: np.ndarray
     key: str
     stats: dict
+    blocks: tuple[str, ...] = ()
+    screened: dict = field(default_factory=dict)
+    rounds: int = 1
+    segments: list = field(default_factory=list)
 
 
 _CACHE: OrderedDict[str, Built] = OrderedDict()
@@ -742,12 +1003,14 @@ def clear_cache() -> None:
     _EVALUATORS.clear()
 
 
-def _built(problem: OcpProblem, transcription: Transcription) -> tuple[Built, float]:
-    key = f"{transcription.name}|{hessian_mode(problem)}|{problem.key}" if problem.key else ""
+def _built(problem: OcpProblem, transcription: Transcription,
+           blocks: tuple[str, ...]) -> tuple[Built, float]:
+    key = (f"{transcription.name}|{hessian_mode(problem)}|{','.join(blocks)}|{problem.key}"
+           if problem.key else "")
     if key and key in _CACHE:
         _CACHE.move_to_end(key)
         return _CACHE[key], 0.0
-    built = transcription.build(problem)
+    built = transcription.build(problem, blocks)
     if key:
         _CACHE[key] = built
         while len(_CACHE) > _CACHE_SIZE:
@@ -796,17 +1059,66 @@ def _objective_hessian(built: Built) -> ca.Function:
                        ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
 
 
+def _map_duals(lam: np.ndarray, old: list[tuple[str, int]], new: Built) -> np.ndarray:
+    """Constraint multipliers of an NLP with the segments ``old`` carried over to another
+    with more blocks (the new blocks' multipliers start at zero)."""
+    pieces, start = {}, 0
+    for name, size in old:
+        pieces[name] = lam[start: start + size]
+        start += size
+    return np.concatenate([pieces.get(name, np.zeros(size)) for name, size in new.segments])
+
+
+@dataclass
+class _Round:
+    """One IPOPT solve of the screening loop."""
+
+    res: dict
+    stats: dict
+    wall: float
+    build_time: float
+
+
+def _solve_once(problem: OcpProblem, built: Built, tr: Transcription, args: dict,
+                warm: bool, build_time: float) -> _Round:
+    p = tr.parameters(problem, built.blocks)
+    lbg, ubg = (np.asarray(b).ravel() for b in built.bounds(p))
+    solver, solver_time = _solver(built, problem, warm)
+    start = time.perf_counter()
+    res = solver(p=p, lbg=lbg, ubg=ubg, **args)
+    wall = time.perf_counter() - start
+    st = solver.stats()
+    stats = {"return_status": st.get("return_status", ""), "iter_count": st.get("iter_count", -1),
+             "success": bool(st.get("success", False)), "t_wall_total": wall,
+             "unified_return_status": st.get("unified_return_status", "")}
+    return _Round(res, stats, wall, build_time + solver_time)
+
+
+def transcription_for(problem: OcpProblem) -> Transcription:
+    """The transcription the problem's options ask for (``auto``: B-spline)."""
+    name = problem.options.transcription
+    return TRANSCRIPTIONS["bspline" if name == "auto" else name]()
+
+
 def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
               transcription: Transcription | None = None) -> OcpSolution:
     """Solve the OCP of a problem with IPOPT.
+
+    Blocks of path constraints far from their limits at the initial guess are left out of
+    the NLP (``ocp.screening``, not in ``time_optimal``); after the solve every block left
+    out is evaluated on the transcription's points, and any within
+    :data:`SCREEN_SOLUTION` of a bound joins the NLP, which is solved again from the
+    solution. So the result satisfies the KKT conditions of the full problem: the blocks
+    left out hold strictly, with zero multipliers.
 
     Parameters
     ----------
     problem : OcpProblem
         The problem (run :func:`check_feasibility` first for clear diagnostics).
     warm_start : OcpSolution, optional
-        An earlier solution: its primal and dual values start the solve when the structure
-        is the same, else its trajectory is interpolated onto the new grid.
+        An earlier solution: its primal and dual values (and its blocks) start the solve
+        when the structure is the same, else its trajectory is interpolated onto the new
+        grid.
     transcription : Transcription, optional
         Default :class:`MultipleShootingJerk`.
 
@@ -819,43 +1131,73 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
     InfeasiblePlan
         When IPOPT does not converge (``limit="solver"``, details carry status and stats).
     """
-    tr = transcription or MultipleShootingJerk()
-    built, build_time = _built(problem, tr)
-    p = tr.parameters(problem)
-    lbg, ubg = (np.asarray(b).ravel() for b in built.bounds(p))
+    tr = transcription or transcription_for(problem)
     same = warm_start is not None and warm_start.key == problem.key and bool(problem.key)
-    args: dict[str, Any] = {"p": p, "lbg": lbg, "ubg": ubg}
     if same:
-        args.update(x0=warm_start.w, lam_g0=warm_start.lam_g, lam_x0=warm_start.lam_x)
+        w0 = warm_start.w
+        # the earlier plan's blocks (to reuse its solver and multipliers), and any block it
+        # brings near a (changed) limit
+        near = block_margins(problem, *tr.unpack(problem, w0), blocks_in_force(problem))
+        blocks = tuple(n for n in blocks_in_force(problem)
+                       if n in warm_start.blocks or near[n] < SCREEN_SOLUTION)
     else:
-        prev = warm_start.trajectory if warm_start is not None else None
-        nodes, jerk, dur = tr.initial_guess(problem, prev)
-        args["x0"] = np.asarray(built.pack(nodes, jerk, dur)).ravel()
-    solver, solver_time = _solver(built, problem, same)
-    start = time.perf_counter()
-    res = solver(**args)
-    wall = time.perf_counter() - start
-    st = solver.stats()
-    stats = {"return_status": st.get("return_status", ""), "iter_count": st.get("iter_count", -1),
-             "success": bool(st.get("success", False)), "t_wall_total": wall,
-             "unified_return_status": st.get("unified_return_status", "")}
-    if not stats["success"]:
-        raise InfeasiblePlan(
-            f"the optimiser found no plan within the limits: IPOPT returned"
-            f" {stats['return_status']!r} after {stats['iter_count']} iterations"
-            f" ({wall:.3g} s); relax a limit or lengthen the exercise",
-            limit="solver", details={"status": stats["return_status"], "stats": stats},
-        )
-    w = np.asarray(res["x"]).ravel()
-    nodes, jerk, dur = (np.asarray(v) for v in built.unpack(w))
-    dur = float(dur.ravel()[0])
+        prev = warm_start.trajectory if warm_start else None
+        w0 = tr.initial_guess(problem, prev)
+        blocks = _screened(problem, tr.guess_states(problem, prev))
+    built, build_time = _built(problem, tr, blocks)
+    if same:
+        lam_g = (warm_start.lam_g if built.blocks == warm_start.blocks
+                 else _map_duals(warm_start.lam_g, warm_start.segments, built))
+        args: dict[str, Any] = {"x0": warm_start.w, "lam_g0": lam_g,
+                                "lam_x0": warm_start.lam_x}
+        warm = True
+    else:
+        args = {"x0": w0}
+        warm = False
+    rounds: list[_Round] = []
+    started_warm = warm
+    while True:
+        rounds.append(_solve_once(problem, built, tr, args, warm, build_time))
+        last = rounds[-1]
+        if not last.stats["success"]:
+            _raise_solver(rounds)
+        w = np.asarray(last.res["x"]).ravel()
+        nodes, jerk, dur = tr.unpack(problem, w)
+        left_out = tuple(n for n in blocks_in_force(problem) if n not in built.blocks)
+        margins = block_margins(problem, nodes, jerk, dur, left_out)
+        joining = tuple(n for n in left_out if margins[n] < SCREEN_SOLUTION)
+        if not joining:
+            break
+        new, build_time = _built(problem, tr, tuple(n for n in blocks_in_force(problem)
+                                                    if n in built.blocks or n in joining))
+        args = {"x0": w, "lam_x0": np.asarray(last.res["lam_x"]).ravel(),
+                "lam_g0": _map_duals(np.asarray(last.res["lam_g"]).ravel(), built.segments,
+                                     new)}
+        built, warm = new, True
+    stats = dict(last.stats)
+    stats["rounds"] = len(rounds)
+    stats["transcription"] = tr.name
     return OcpSolution(
-        trajectory=tr.trajectory(problem, nodes, jerk, float(dur)),
-        duration=float(dur), objective=float(res["f"]), status=stats["return_status"],
-        iterations=int(stats["iter_count"]), solve_time=wall,
-        build_time=build_time + solver_time, warm=same, w=w,
-        lam_g=np.asarray(res["lam_g"]).ravel(), lam_x=np.asarray(res["lam_x"]).ravel(),
-        key=problem.key, stats=stats,
+        trajectory=tr.trajectory(problem, nodes, jerk, dur),
+        duration=dur, objective=float(last.res["f"]), status=stats["return_status"],
+        iterations=sum(int(r.stats["iter_count"]) for r in rounds),
+        solve_time=sum(r.wall for r in rounds),
+        build_time=sum(r.build_time for r in rounds), warm=started_warm,
+        w=w, lam_g=np.asarray(last.res["lam_g"]).ravel(),
+        lam_x=np.asarray(last.res["lam_x"]).ravel(), key=problem.key, stats=stats,
+        blocks=built.blocks, screened=margins, rounds=len(rounds),
+        segments=list(built.segments),
+    )
+
+
+def _raise_solver(rounds: list[_Round]) -> None:
+    stats = rounds[-1].stats
+    wall = sum(r.wall for r in rounds)
+    raise InfeasiblePlan(
+        f"the optimiser found no plan within the limits: IPOPT returned"
+        f" {stats['return_status']!r} after {stats['iter_count']} iterations"
+        f" ({wall:.3g} s); relax a limit or lengthen the exercise",
+        limit="solver", details={"status": stats["return_status"], "stats": stats},
     )
 
 

@@ -100,9 +100,6 @@ def test_time_optimal_force_limit_binds_and_slows_down(robot) -> None:
 
 
 
-@pytest.mark.skip(reason="known limitation: in time_optimal mode IPOPT reaches max_iter (1000)"
-                  " on these asymmetric per-slider limits; track mode covers per-slider limits"
-                  " (tests/test_ocp_track.py)")
 def test_asymmetric_per_slider_force_limits(robot) -> None:
     free = plan_exercise(_exercise("time_optimal", LINE, {**FORCE_ONLY, "force_max": 80.0,
                                                           "force_min": -20.0}), robot=robot)

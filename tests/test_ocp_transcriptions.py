@@ -1,0 +1,119 @@
+"""The two transcriptions and the screening of constraint blocks.
+
+The B-spline and the multiple-shooting transcriptions span the same trajectories (C2
+piecewise cubics with knots at the nodes), so with the same objective and limits they must
+find the same plan; the B-spline's nodes must satisfy the exact flow of the triple
+integrator that multiple shooting imposes as constraints; and a solve that leaves blocks
+out of the NLP must find the plan of the solve that keeps them all.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import prs3opt.ocp as ocp
+from prs3opt.exercise import PlanningExercise
+from prs3opt.plan import build_problem, plan_exercise
+from prs3opt.robot import load_robot
+
+CIRCLE = {"type": "expression", "duration": 2.0, "alpha": "0.1*sin(pi*t)",
+          "beta": "0.1*cos(pi*t) - 0.1"}
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("paper")
+
+
+def _exercise(mode: str, limits: dict | None = None, **ocp_options) -> PlanningExercise:
+    return PlanningExercise.model_validate({
+        "robot": "paper", "patient": "default", "mode": mode, "reference": CIRCLE,
+        "limits": limits or {}, "ocp": {"intervals": 60, **ocp_options}})
+
+
+@pytest.fixture(scope="module")
+def peak(robot) -> float:
+    return float(plan_exercise(_exercise("track"), robot=robot).dense.F.max())
+
+
+def _dense_q(plan) -> np.ndarray:
+    return plan.dense.q
+
+
+def test_bspline_nodes_follow_the_exact_flow(robot) -> None:
+    problem, _ = build_problem(_exercise("track"), robot=robot)
+    tr = ocp.BSplineJerk()
+    rng = np.random.default_rng(3)
+    w = tr.initial_guess(problem) + 1e-3 * rng.standard_normal(tr.initial_guess(problem).size)
+    nodes, jerk, _ = tr.unpack(problem, w)
+    h = problem.reference.duration / problem.options.intervals
+    x, v, a = nodes[:3], nodes[3:6], nodes[6:]
+    flow = ocp.MultipleShootingJerk._flow(x[:, :-1], v[:, :-1], a[:, :-1], jerk, h)
+    for got, want in zip(flow, (x[:, 1:], v[:, 1:], a[:, 1:]), strict=True):
+        assert np.max(np.abs(got - want)) <= 1e-9 * (1 + np.max(np.abs(want)))
+    # at rest on the reference's end poses by construction
+    q_ends = problem.reference.evaluate(np.array([0.0, problem.reference.duration]))[0]
+    assert np.allclose(x[:, [0, -1]].T, q_ends, atol=1e-12)
+    assert np.allclose(v[:, [0, -1]], 0.0, atol=1e-12)
+    assert np.allclose(a[:, [0, -1]], 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("mode", ["track", "shaped"])
+def test_transcriptions_find_the_same_plan(robot, peak, mode) -> None:
+    limits = {"force_max": 0.98 * peak} if mode == "track" else {}
+    plans = [plan_exercise(_exercise(mode, limits, transcription=name), robot=robot)
+             for name in ("bspline", "multiple_shooting_jerk")]
+    a, b = plans
+    assert a.solution.objective == pytest.approx(b.solution.objective, rel=1e-5)
+    assert a.duration == pytest.approx(b.duration, rel=1e-5)
+    t = np.linspace(0.0, a.duration, 400)
+    qa = a.solution.trajectory.sample(t)[0]
+    qb = b.solution.trajectory.sample(t)[0]
+    assert np.max(np.abs(qa - qb)) < 1e-5
+
+
+def test_screening_finds_the_plan_of_the_full_nlp(robot, peak) -> None:
+    limits = {"force_max": 0.98 * peak}
+    full = plan_exercise(_exercise("track", limits, screening=False), robot=robot)
+    screened = plan_exercise(_exercise("track", limits), robot=robot)
+    assert set(full.solution.blocks) > set(screened.solution.blocks)
+    assert "force" in screened.solution.blocks
+    for name, margin in screened.solution.screened.items():
+        assert name not in screened.solution.blocks
+        assert margin >= ocp.SCREEN_SOLUTION
+    assert screened.solution.objective == pytest.approx(full.solution.objective, rel=1e-6)
+    assert np.max(np.abs(_dense_q(screened) - _dense_q(full))) < 1e-6
+    report = screened.report()
+    assert report["constraint_blocks"] == list(screened.solution.blocks)
+    assert set(report["screened_out"]) == set(screened.solution.screened)
+    assert report["transcription"] == "bspline"
+
+
+def test_a_block_left_out_joins_when_its_limit_comes_near(robot, peak, monkeypatch) -> None:
+    # nothing joins at the guess: the first NLP has no path constraint at all, the force
+    # block must join after the first solve, and the plan must equal the full NLP's
+    monkeypatch.setattr(ocp, "SCREEN_GUESS", -np.inf)
+    ocp.clear_cache()
+    limits = {"force_max": 0.98 * peak}
+    plan = plan_exercise(_exercise("track", limits), robot=robot)
+    assert plan.solution.rounds >= 2
+    assert "force" in plan.solution.blocks
+    assert plan.dense.F.max() <= 0.98 * peak * (1 + 2e-3)
+    monkeypatch.undo()
+    ocp.clear_cache()
+    full = plan_exercise(_exercise("track", limits, screening=False), robot=robot)
+    assert plan.solution.objective == pytest.approx(full.solution.objective, rel=1e-6)
+
+
+def test_time_optimal_with_every_limit_passes_the_dense_check(robot) -> None:
+    # the paper's circle with the robot's limits, jerk and acceleration included: the
+    # limits bind over stretches of the path, where check points at the interval quarters
+    # keep the rows from bulging past them between check points
+    ex = PlanningExercise.model_validate({
+        "robot": "paper", "mode": "time_optimal",
+        "reference": {"type": "expression", "duration": 4.0, "alpha": "0.2*sin(pi*t)",
+                      "beta": "0.2*cos(pi*t)"}})
+    plan = plan_exercise(ex, robot=robot)
+    assert plan.duration < 4.0
+    assert plan.verification.ok
