@@ -14,19 +14,22 @@ Three modes share one transcription interface (:class:`Transcription`):
     trades the duration against smoothness, so the plan slows down only where a limit
     needs it. The duration lies in [T_ref, max_stretch T_ref].
 
-The concrete transcription :class:`MultipleShootingJerk` integrates the triple integrator
-exactly: with a piecewise-constant jerk u on each interval of length h, position, velocity
-and acceleration are the cubic, quadratic and linear polynomials of time that
-:class:`PiecewiseCubic` evaluates, and the dense verification uses the very same polynomials.
+Two transcriptions share one interface; both describe the same trajectories, the exact
+solution of x''' = u with a piecewise-constant jerk u on N intervals (C2 piecewise cubics that
+:class:`PiecewiseCubic` evaluates, and the dense verification samples the very same
+polynomials): :class:`BSplineJerk` (the default) with the control points of a uniform cubic
+B-spline as the only variables, and :class:`MultipleShootingJerk` with the states at the nodes
+and the jerks as variables, tied by the exact flow.
 
-Path constraints are evaluated at every node, those on the motion's derivatives (forces,
-slider rates, platform speed) also at every interval midpoint, and the jerk also at the end
-of each interval with that interval's control, with CasADi Functions mapped over the grid
-(``Function.map``): for the Gauss-Newton Hessian (the default) as compiled C with compiled
-Jacobians in track mode and on the virtual machine in the path modes, or expanded to SX
-for the exact Hessian. Every limit value is a parameter
-of the NLP, so re-planning with changed limits reuses the built solver and warm starts from
-the previous solution.
+Path constraints come in blocks, one per limit (:class:`RowBlock`), evaluated at every node,
+those on the motion's derivatives (forces, slider rates, platform speed) also at every
+interval midpoint (in ``time_optimal`` also at the quarters), and the jerk also at the end of
+each interval, with CasADi Functions mapped over the grid (``Function.map``): for the
+Gauss-Newton Hessian (the default) as compiled C with compiled Jacobians in track mode and on
+the virtual machine in the path modes, or expanded to SX for the exact Hessian. Blocks far
+from their limits are left out of the NLP and checked after the solve (:func:`solve_ocp`).
+Every limit value is a parameter of the NLP, so re-planning with changed limits reuses the
+built solver and warm starts from the previous solution.
 """
 
 from __future__ import annotations
