@@ -28,16 +28,26 @@ def test_shipped_exercises_load_and_start_at_home_at_rest(name: str) -> None:
     assert np.abs(dq).max() < 1e-12 and np.abs(ddq).max() < 1e-9
 
 
-def test_unknown_key_is_named(tmp_path: Path) -> None:
-    p = _write(tmp_path, "robot: paper\nreference: {type: hold, duration: 1}\nspeed: 3\n")
-    with pytest.raises(ConfigError, match=r"ex\.yaml: speed: unknown key"):
-        load_exercise(p)
+#: Exercise files that loading refuses: (id, file text, what the error must say).
+REFUSED = [
+    ("unknown_key", "robot: paper\nreference: {type: hold, duration: 1}\nspeed: 3\n",
+     r"ex\.yaml: speed: unknown key"),
+    ("bad_mode_lists_the_allowed",
+     "robot: paper\nmode: fast\nreference: {type: hold, duration: 1}\n", "mode.*'track'"),
+    ("bad_expression_names_the_key",
+     "robot: paper\nreference: {type: expression, duration: 1, alpha: 'import os'}\n",
+     "reference.alpha"),
+    ("motion_file_error_names_motion",
+     "robot: paper\nmotion: {duration: -1, samples: 3}\n", "motion.duration"),
+]
 
 
-def test_bad_mode_lists_the_allowed(tmp_path: Path) -> None:
-    p = _write(tmp_path, "robot: paper\nmode: fast\nreference: {type: hold, duration: 1}\n")
-    with pytest.raises(ConfigError, match="mode.*'track'"):
-        load_exercise(p)
+@pytest.mark.parametrize(("text", "message"), [r[1:] for r in REFUSED],
+                         ids=[r[0] for r in REFUSED])
+def test_bad_file_is_refused_with_the_key_named(tmp_path: Path, text: str,
+                                                message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        load_exercise(_write(tmp_path, text))
 
 
 def test_sequence_with_a_jump_is_refused(tmp_path: Path) -> None:
@@ -53,13 +63,6 @@ def test_repetitions_need_a_closed_reference(tmp_path: Path) -> None:
                "reference: {type: ramp, duration: 1, to: [0, 0.1, 0]}\n")
     with pytest.raises(ConfigError, match="ends where it starts"):
         load_exercise(p).build_reference()
-
-
-def test_bad_expression_names_the_key(tmp_path: Path) -> None:
-    p = _write(tmp_path, "robot: paper\nreference: {type: expression, duration: 1,"
-               " alpha: 'import os'}\n")
-    with pytest.raises(ConfigError, match="reference.alpha"):
-        load_exercise(p)
 
 
 def test_inconsistent_force_override(tmp_path: Path) -> None:
@@ -79,12 +82,6 @@ def test_motion_file_is_read_as_expression_reference(tmp_path: Path) -> None:
     assert ex.mode == "track" and ex.reference.type == "expression"
     q = ex.build_reference().evaluate(np.array([0.5]))[0][0]
     np.testing.assert_allclose(q, [0.0, 0.2, 0.0], atol=1e-12)
-
-
-def test_motion_file_error_names_motion(tmp_path: Path) -> None:
-    p = _write(tmp_path, "robot: paper\nmotion: {duration: -1, samples: 3}\n")
-    with pytest.raises(ConfigError, match="motion.duration"):
-        load_exercise(p)
 
 
 def test_null_drops_a_limit_but_not_the_stroke(tmp_path: Path) -> None:
