@@ -247,10 +247,12 @@ class OcpOptions(_Model):
     """Largest number of IPOPT iterations."""
     tolerance: Positive = 1e-8
     """IPOPT's convergence tolerance."""
-    transcription: Literal["auto", "bspline", "multiple_shooting_jerk"] = "auto"
+    transcription: Literal["auto", "bspline", "multiple_shooting_jerk", "phased_bspline"] = "auto"
     """The NLP's transcription: ``bspline`` (control points of a uniform cubic B-spline,
     no continuity constraints), ``multiple_shooting_jerk`` (states at the nodes, jerk per
-    interval, exact continuity constraints); both give the same piecewise cubics.
+    interval, exact continuity constraints); both give the same piecewise cubics;
+    ``phased_bspline`` (time_optimal only, experimental): one B-spline of sigma per smooth
+    piece of the reference, each with its own duration, rests held for their own time.
     ``auto``: ``bspline``."""
     screening: bool = True
     """Leave blocks of path constraints far from their limits out of the NLP (``track`` and

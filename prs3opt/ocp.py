@@ -155,16 +155,20 @@ class PiecewiseCubic:
     Parameters
     ----------
     duration : float
-        Total time, s (intervals of equal length duration / N).
+        Total time, s (intervals of equal length duration / N unless ``breaks`` is given).
     nodes : numpy.ndarray
         (N + 1, 3 n): x, dx, ddx at the nodes (n coordinates each).
     jerk : numpy.ndarray
         (N, n): the control on each interval.
+    breaks : numpy.ndarray, optional
+        (N + 1,): the node times, s, increasing from 0 to ``duration`` (intervals of
+        different lengths).
     """
 
     duration: float
     nodes: np.ndarray
     jerk: np.ndarray
+    breaks: np.ndarray | None = None
 
     @property
     def intervals(self) -> int:
@@ -174,15 +178,21 @@ class PiecewiseCubic:
     @property
     def times(self) -> np.ndarray:
         """Node times, s, (N + 1,)."""
+        if self.breaks is not None:
+            return np.asarray(self.breaks, dtype=float)
         return np.linspace(0.0, self.duration, self.intervals + 1)
 
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """x, dx, ddx, dddx at times t (s), each (len(t), n); right-continuous jerk."""
         t = np.clip(np.asarray(t, dtype=float).reshape(-1), 0.0, self.duration)
         n_int, n = self.jerk.shape
-        h = self.duration / n_int
-        k = np.minimum((t / h).astype(int), n_int - 1)
-        tau = (t - k * h)[:, None]
+        if self.breaks is None:
+            h = self.duration / n_int
+            k = np.minimum((t / h).astype(int), n_int - 1)
+            tau = (t - k * h)[:, None]
+        else:
+            k = np.clip(np.searchsorted(self.breaks, t, side="right") - 1, 0, n_int - 1)
+            tau = (t - self.breaks[k])[:, None]
         x0, v0, a0 = (self.nodes[k, i * n:(i + 1) * n] for i in range(3))
         u = self.jerk[k]
         x = x0 + v0 * tau + a0 * tau**2 / 2 + u * tau**3 / 6
@@ -383,11 +393,19 @@ def path_coefficients(problem: OcpProblem, sigma: np.ndarray) -> np.ndarray:
     return np.hstack([m, c, d, g, v, a, e2 - e1, e1, (omega**2).sum(axis=1, keepdims=True)])
 
 
-def _pointwise_table(problem: OcpProblem, s: ca.SX) -> dict[str, ca.SX]:
-    """The path modes' rows from B-spline tables of the path coefficients (symbolic)."""
-    t_ref = problem.reference.duration
-    grid = np.linspace(0.0, t_ref, max(int(np.ceil(t_ref / TABLE_STEP)), 8) + 1)
-    coeff = path_coefficients(problem, grid)
+#: A piece of the path is sampled this far (relative to the path's duration) inside its
+#: ends, so that the derivatives there are the piece's own (one-sided) ones.
+INSIDE = 1e-9
+
+
+def _pointwise_table(problem: OcpProblem, s: ca.SX,
+                     window: tuple[float, float] | None = None) -> dict[str, ca.SX]:
+    """The path modes' rows from B-spline tables of the path coefficients (symbolic), over
+    the whole path or over one smooth piece ``window`` = (sigma_start, sigma_end), s."""
+    lo, hi = window or (0.0, problem.reference.duration)
+    grid = np.linspace(lo, hi, max(int(np.ceil((hi - lo) / TABLE_STEP)), 8) + 1)
+    eps = INSIDE * problem.reference.duration
+    coeff = path_coefficients(problem, np.clip(grid, lo + eps, hi - eps) if window else grid)
     table = ca.interpolant("path_table", "bspline", [grid], coeff.T.ravel(order="F"))
     sig, sd, sdd, sddd = s[0], s[1], s[2], s[3]
     k = table(sig)
@@ -470,15 +488,26 @@ def evaluators(problem: OcpProblem) -> dict[str, ca.Function]:
     return funs
 
 
-def _block_symbolic(problem: OcpProblem) -> dict[str, ca.Function]:
-    """``rows_<block>(state_block, t)`` for every block of the mode (SX Functions)."""
+def _block_symbolic(problem: OcpProblem,
+                    window: tuple[float, float] | None = None) -> dict[str, ca.Function]:
+    """``rows_<block>(state_block, t)`` for every block of the mode (SX Functions).
+
+    ``window`` (path modes): one smooth piece (sigma_start, sigma_end) of the path, s; the
+    rows then use that piece's derivatives up to its ends (sigma clamped just inside it).
+    """
     s = ca.SX.sym("s", 4 if problem.is_path_mode else 12)
     t = ca.SX.sym("t")
     if problem.is_path_mode and time_invariant_load(problem):
-        rows = _pointwise_table(problem, s)
+        rows = _pointwise_table(problem, s, window)
     else:
-        joint = _path_map(problem.reference)(s) if problem.is_path_mode else (
-            s[0:3], s[3:6], s[6:9], s[9:12])
+        if problem.is_path_mode and window is not None:
+            eps = INSIDE * problem.reference.duration
+            inside = ca.fmin(ca.fmax(s[0], window[0] + eps), window[1] - eps)
+            joint = _path_map(problem.reference)(ca.vertcat(inside, s[1:]))
+        elif problem.is_path_mode:
+            joint = _path_map(problem.reference)(s)
+        else:
+            joint = (s[0:3], s[3:6], s[6:9], s[9:12])
         rows = _pointwise_joint(problem, *joint, t)
     return {b.name: ca.Function(f"rows_{b.name}", [s, t], [rows[b.name]])
             for b in all_blocks(problem)}
@@ -537,6 +566,8 @@ def block_margins(problem: OcpProblem, nodes: np.ndarray, jerk: np.ndarray, dura
     bound's span when both bounds are finite, else the bound's magnitude (or the row's
     largest magnitude on the grid when the bound is 0). Negative: the row is violated.
     """
+    if not names:
+        return {}
     evs = evaluators(problem)
     pts = grid_states(np.asarray(nodes, dtype=float), np.asarray(jerk, dtype=float),
                       float(duration))
@@ -589,6 +620,8 @@ class Built:
     segments: list[tuple[str, int]]
     solvers: dict[str, ca.Function] = field(default_factory=dict)
     build_time: float = 0.0
+    #: Check points added by refinement (see :meth:`Transcription.refine`), in order.
+    extra: tuple = ()
 
 
 class Transcription(ABC):
@@ -624,6 +657,22 @@ class Transcription(ABC):
     @abstractmethod
     def parameters(self, problem: OcpProblem, blocks: tuple[str, ...]) -> np.ndarray:
         """The numeric parameter vector (limits and reference samples) of a problem."""
+
+    def solution_trajectory(self, problem: OcpProblem,
+                            w: np.ndarray) -> JointTrajectory | PathTrajectory:
+        """The continuous trajectory of the NLP's variable vector."""
+        return self.trajectory(problem, *self.unpack(problem, w))
+
+    def margins(self, problem: OcpProblem, w: np.ndarray,
+                names: tuple[str, ...]) -> dict[str, float]:
+        """The smallest relative margin of each named block on the check points of a
+        solution (see :func:`block_margins`)."""
+        return block_margins(problem, *self.unpack(problem, w), names)
+
+    def refine(self, problem: OcpProblem, w: np.ndarray, built: Built) -> tuple:
+        """Check points to add where the rows pass their bounds between the NLP's check
+        points (none by default: the midpoints and quarters suffice)."""
+        return ()
 
 
 class MultipleShootingJerk(Transcription):
@@ -975,6 +1024,9 @@ class OcpSolution:
         Number of NLP solves (1 plus one per screening round that added blocks).
     segments : list of (str, int)
         The rows of the final NLP's constraint vector, in order (to carry multipliers over).
+    extra : tuple
+        Check points that refinement added to the transcription's own (see
+        :meth:`Transcription.refine`).
     """
 
     trajectory: JointTrajectory | PathTrajectory
@@ -994,6 +1046,7 @@ class OcpSolution:
     screened: dict = field(default_factory=dict)
     rounds: int = 1
     segments: list = field(default_factory=list)
+    extra: tuple = ()
 
 
 _CACHE: OrderedDict[str, Built] = OrderedDict()
@@ -1006,14 +1059,15 @@ def clear_cache() -> None:
     _EVALUATORS.clear()
 
 
-def _built(problem: OcpProblem, transcription: Transcription,
-           blocks: tuple[str, ...]) -> tuple[Built, float]:
+def _built(problem: OcpProblem, transcription: Transcription, blocks: tuple[str, ...],
+           extra: tuple = ()) -> tuple[Built, float]:
     key = (f"{transcription.name}|{hessian_mode(problem)}|{','.join(blocks)}|{problem.key}"
-           if problem.key else "")
+           f"|{extra!r}" if problem.key else "")
     if key and key in _CACHE:
         _CACHE.move_to_end(key)
         return _CACHE[key], 0.0
-    built = transcription.build(problem, blocks)
+    built = (transcription.build(problem, blocks, extra) if extra
+             else transcription.build(problem, blocks))
     if key:
         _CACHE[key] = built
         while len(_CACHE) > _CACHE_SIZE:
@@ -1097,10 +1151,29 @@ def _solve_once(problem: OcpProblem, built: Built, tr: Transcription, args: dict
     return _Round(res, stats, wall, build_time + solver_time)
 
 
+#: Most rounds of check-point refinement after a solve (see :meth:`Transcription.refine`).
+MAX_REFINEMENTS = 4
+
+
 def transcription_for(problem: OcpProblem) -> Transcription:
-    """The transcription the problem's options ask for (``auto``: B-spline)."""
+    """The transcription the problem's options ask for (``auto``: the B-spline).
+
+    Raises
+    ------
+    ValueError
+        ``phased_bspline`` asked for outside ``time_optimal``.
+    """
+    from prs3opt.ocp_phases import PhasedBSpline
+
     name = problem.options.transcription
-    return TRANSCRIPTIONS["bspline" if name == "auto" else name]()
+    if name == "auto":
+        name = BSplineJerk.name
+    if name == PhasedBSpline.name:
+        if problem.mode != "time_optimal":
+            raise ValueError(f"ocp.transcription: {name!r} plans time_optimal only, not"
+                             f" {problem.mode!r}; use 'bspline' or 'auto'")
+        return PhasedBSpline()
+    return TRANSCRIPTIONS[name]()
 
 
 def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
@@ -1136,20 +1209,22 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
     """
     tr = transcription or transcription_for(problem)
     same = warm_start is not None and warm_start.key == problem.key and bool(problem.key)
+    extra: tuple = ()
     if same:
         w0 = warm_start.w
-        # the earlier plan's blocks (to reuse its solver and multipliers), and any block it
-        # brings near a (changed) limit
-        near = block_margins(problem, *tr.unpack(problem, w0), blocks_in_force(problem))
+        # the earlier plan's blocks and check points (to reuse its solver and
+        # multipliers), and any block it brings near a (changed) limit
+        near = tr.margins(problem, w0, blocks_in_force(problem))
         blocks = tuple(n for n in blocks_in_force(problem)
                        if n in warm_start.blocks or near[n] < SCREEN_SOLUTION)
+        extra = warm_start.extra
     else:
         prev = warm_start.trajectory if warm_start else None
         w0 = tr.initial_guess(problem, prev)
         blocks = _screened(problem, tr.guess_states(problem, prev))
-    built, build_time = _built(problem, tr, blocks)
+    built, build_time = _built(problem, tr, blocks, extra)
     if same:
-        lam_g = (warm_start.lam_g if built.blocks == warm_start.blocks
+        lam_g = (warm_start.lam_g if built.segments == warm_start.segments
                  else _map_duals(warm_start.lam_g, warm_start.segments, built))
         args: dict[str, Any] = {"x0": warm_start.w, "lam_g0": lam_g,
                                 "lam_x0": warm_start.lam_x}
@@ -1159,20 +1234,25 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
         warm = False
     rounds: list[_Round] = []
     started_warm = warm
+    refinements = 0
     while True:
         rounds.append(_solve_once(problem, built, tr, args, warm, build_time))
         last = rounds[-1]
         if not last.stats["success"]:
             _raise_solver(rounds)
         w = np.asarray(last.res["x"]).ravel()
-        nodes, jerk, dur = tr.unpack(problem, w)
         left_out = tuple(n for n in blocks_in_force(problem) if n not in built.blocks)
-        margins = block_margins(problem, nodes, jerk, dur, left_out)
+        margins = tr.margins(problem, w, left_out)
         joining = tuple(n for n in left_out if margins[n] < SCREEN_SOLUTION)
-        if not joining:
+        added: tuple = ()
+        if not joining and refinements < MAX_REFINEMENTS:
+            added = tr.refine(problem, w, built)
+            refinements += bool(added)
+        if not joining and not added:
             break
         new, build_time = _built(problem, tr, tuple(n for n in blocks_in_force(problem)
-                                                    if n in built.blocks or n in joining))
+                                                    if n in built.blocks or n in joining),
+                                 built.extra + added)
         args = {"x0": w, "lam_x0": np.asarray(last.res["lam_x"]).ravel(),
                 "lam_g0": _map_duals(np.asarray(last.res["lam_g"]).ravel(), built.segments,
                                      new)}
@@ -1180,16 +1260,19 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
     stats = dict(last.stats)
     stats["rounds"] = len(rounds)
     stats["transcription"] = tr.name
+    stats["refinements"] = refinements
+    trajectory = tr.solution_trajectory(problem, w)
     return OcpSolution(
-        trajectory=tr.trajectory(problem, nodes, jerk, dur),
-        duration=dur, objective=float(last.res["f"]), status=stats["return_status"],
+        trajectory=trajectory,
+        duration=float(trajectory.duration), objective=float(last.res["f"]),
+        status=stats["return_status"],
         iterations=sum(int(r.stats["iter_count"]) for r in rounds),
         solve_time=sum(r.wall for r in rounds),
         build_time=sum(r.build_time for r in rounds), warm=started_warm,
         w=w, lam_g=np.asarray(last.res["lam_g"]).ravel(),
         lam_x=np.asarray(last.res["lam_x"]).ravel(), key=problem.key, stats=stats,
         blocks=built.blocks, screened=margins, rounds=len(rounds),
-        segments=list(built.segments),
+        segments=list(built.segments), extra=built.extra,
     )
 
 

@@ -32,6 +32,7 @@ from prs3opt.expressions import to_casadi
 
 __all__ = [
     "Reference",
+    "Segment",
     "ExpressionReference",
     "SineReference",
     "CircumductionReference",
@@ -48,6 +49,23 @@ __all__ = [
 JUNCTION_TOLERANCE = 1e-6
 
 Pose = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A smooth piece of a reference: from ``start`` to ``end`` (s); ``hold``: the pose
+    stands still over the whole piece."""
+
+    start: float
+    end: float
+    hold: bool
+
+
+def _faded(duration: float, fade: float) -> tuple[Segment, ...]:
+    """The pieces of a faded oscillation: the envelope's fade-in, steady part, fade-out."""
+    cuts = sorted({0.0, float(duration)} | {c for c in (fade, duration - fade)
+                                           if 0.0 < c < duration})
+    return tuple(Segment(a, b, False) for a, b in zip(cuts[:-1], cuts[1:], strict=True))
 
 
 def minimum_jerk(tau: ca.SX) -> ca.SX:
@@ -97,6 +115,14 @@ class Reference(ABC):
         return ca.Function(
             "q_ref", [t], [q, dq, ddq, dddq], ["t"], ["q", "dq", "ddq", "dddq"], {"cse": True}
         )
+
+    def segments(self) -> tuple[Segment, ...]:
+        """The reference's smooth pieces in its local time, in order.
+
+        Within a piece the expression is analytic; where two pieces meet, the acceleration
+        and the jerk may jump (the position and velocity do not). One piece by default.
+        """
+        return (Segment(0.0, float(self.duration), False),)
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """q_ref and its first three derivatives at times ``t`` (s), each (N, 3)."""
@@ -162,6 +188,9 @@ class SineReference(Reference):
     def __post_init__(self) -> None:
         object.__setattr__(self, "duration", float(self.cycles * self.period))
 
+    def segments(self) -> tuple[Segment, ...]:  # noqa: D102
+        return _faded(self.duration, self.fade)
+
     def expression(self, t: ca.SX) -> ca.SX:  # noqa: D102
         env = _envelope(t, self.duration, self.fade)
         s = ca.sin(2.0 * np.pi * t / self.period + self.phase)
@@ -200,6 +229,9 @@ class CircumductionReference(Reference):
     def __post_init__(self) -> None:
         object.__setattr__(self, "duration", float(self.cycles * self.period))
 
+    def segments(self) -> tuple[Segment, ...]:  # noqa: D102
+        return _faded(self.duration, self.fade)
+
     def expression(self, t: ca.SX) -> ca.SX:  # noqa: D102
         env = _envelope(t, self.duration, self.fade)
         w = (1.0 if self.clockwise else -1.0) * 2.0 * np.pi / self.period
@@ -215,6 +247,9 @@ class HoldReference(Reference):
 
     pose: Pose
     duration: float
+
+    def segments(self) -> tuple[Segment, ...]:  # noqa: D102
+        return (Segment(0.0, float(self.duration), True),)
 
     def expression(self, t: ca.SX) -> ca.SX:  # noqa: D102
         return ca.vertcat(*[p + 0 * t for p in self.pose])
@@ -262,6 +297,12 @@ class SequenceReference(Reference):
     def starts(self) -> np.ndarray:
         """Start time of each part, s."""
         return np.concatenate([[0.0], np.cumsum([p.duration for p in self.parts])[:-1]])
+
+    def segments(self) -> tuple[Segment, ...]:
+        """Every part's pieces, shifted to the sequence's time."""
+        return tuple(Segment(float(t0 + g.start), float(t0 + g.end), g.hold)
+                     for t0, part in zip(self.starts, self.parts, strict=True)
+                     for g in part.segments())
 
     def _check_junctions(self) -> None:
         for k in range(1, len(self.parts)):
