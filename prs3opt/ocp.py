@@ -26,8 +26,10 @@ those on the motion's derivatives (forces, slider rates, platform speed) also at
 interval midpoint (in ``time_optimal`` also at the quarters), and the jerk also at the end of
 each interval, with CasADi Functions mapped over the grid (``Function.map``): for the
 Gauss-Newton Hessian (the default) as compiled C with compiled Jacobians in track mode and on
-the virtual machine in the path modes, or expanded to SX for the exact Hessian. Blocks far
-from their limits are left out of the NLP and checked after the solve (:func:`solve_ocp`).
+the virtual machine in the path modes, or expanded to SX for the exact Hessian. In ``track``
+the condition-number limit is a block too, with one auxiliary variable per node appended
+after the trajectory's variables (:mod:`prs3opt.condition`). Blocks far from their limits
+are left out of the NLP and checked after the solve (:func:`solve_ocp`).
 Every limit value is a parameter of the NLP, so re-planning with changed limits reuses the
 built solver and warm starts from the previous solution.
 """
@@ -48,6 +50,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from prs3opt import condition
 from prs3opt.config import Limits
 from prs3opt.exceptions import InfeasiblePlan
 from prs3opt.exercise import MODES, OcpOptions
@@ -250,11 +253,19 @@ class RowBlock:
         True when the rows depend on the motion's derivatives (forces, slider rates,
         platform speed): they are constrained at the interval midpoints too, besides the
         nodes (the pose-only rows at the nodes; the dense check covers them in between).
+    aux : int
+        Auxiliary NLP variables per point (0: none). A block with auxiliary variables has
+        rows ``rows_<name>(s, t, aux, limit)`` with the limit's value as an input
+        (:func:`block_limit`, a parameter of the NLP); the transcription appends its
+        variables after the trajectory's, and its margin for screening is the limit's own
+        (:func:`block_margins`), not its rows'. Only ``condition_max`` has one
+        (:mod:`prs3opt.condition`).
     """
 
     name: str
     size: int
     motion: bool
+    aux: int = 0
 
 
 _JOINT_BLOCKS = (
@@ -263,6 +274,7 @@ _JOINT_BLOCKS = (
     RowBlock("platform_speed", 1, True), RowBlock("stroke", 3, False),
     RowBlock("link_angle_max", 3, False), RowBlock("spherical_cone", 3, False),
     RowBlock("root_argument", 3, False), RowBlock("range_of_motion", 2, False),
+    RowBlock("condition_max", condition.ROWS, False, aux=1),
 )
 #: The path modes keep the reference's poses (checked before the solve): motion rows only.
 _PATH_BLOCKS = _JOINT_BLOCKS[:5]
@@ -310,6 +322,18 @@ def block_bounds(problem: OcpProblem, name: str) -> tuple[np.ndarray, np.ndarray
     if name == "range_of_motion":
         rom = problem.rom or ((-np.inf, np.inf), (-np.inf, np.inf))
         return np.array([rom[0][0], rom[1][0]]), np.array([rom[0][1], rom[1][1]])
+    if name == "condition_max":
+        lo = -np.inf if lim.condition_max is None else 0.0
+        return np.full(condition.ROWS, lo), np.full(condition.ROWS, np.inf)
+    raise KeyError(name)
+
+
+def block_limit(problem: OcpProblem, name: str) -> float:
+    """The limit value a block with auxiliary variables takes as an input (see
+    :class:`RowBlock`): ``condition_max``, dimensionless, used as it is (no back-off, as
+    the other pose-only limits)."""
+    if name == "condition_max" and problem.limits.condition_max is not None:
+        return float(problem.limits.condition_max)
     raise KeyError(name)
 
 
@@ -443,7 +467,9 @@ _EVALUATORS: OrderedDict[str, dict[str, ca.Function]] = OrderedDict()
 
 
 def evaluators(problem: OcpProblem) -> dict[str, ca.Function]:
-    """Every block's rows as a Function ``rows(state_block, t)``, by block name.
+    """Every block's rows as a Function ``rows(state_block, t)``, by block name
+    (``rows(state_block, t, aux, limit)`` for a block with auxiliary variables, see
+    :class:`RowBlock`).
 
     The state block is (x, dx, ddx, u) of the transcription: q, dq, ddq and the jerk in
     ``track``, sigma and its three rates in the path modes. Symbolic (SX) Functions for the
@@ -471,7 +497,8 @@ def evaluators(problem: OcpProblem) -> dict[str, ca.Function]:
 
 
 def _block_symbolic(problem: OcpProblem) -> dict[str, ca.Function]:
-    """``rows_<block>(state_block, t)`` for every block of the mode (SX Functions)."""
+    """``rows_<block>(state_block, t)`` for every block of the mode (SX Functions), and
+    ``rows_<block>(state_block, t, aux, limit)`` for the blocks with auxiliary variables."""
     s = ca.SX.sym("s", 4 if problem.is_path_mode else 12)
     t = ca.SX.sym("t")
     if problem.is_path_mode and time_invariant_load(problem):
@@ -480,8 +507,42 @@ def _block_symbolic(problem: OcpProblem) -> dict[str, ca.Function]:
         joint = _path_map(problem.reference)(s) if problem.is_path_mode else (
             s[0:3], s[3:6], s[6:9], s[9:12])
         rows = _pointwise_joint(problem, *joint, t)
-    return {b.name: ca.Function(f"rows_{b.name}", [s, t], [rows[b.name]])
-            for b in all_blocks(problem)}
+    funs = {}
+    for b in all_blocks(problem):
+        if b.aux:
+            aux, limit = ca.SX.sym("aux", b.aux), ca.SX.sym("limit")
+            funs[b.name] = ca.Function(f"rows_{b.name}", [s, t, aux, limit],
+                                       [_aux_rows(problem, b.name, s, aux, limit)])
+        else:
+            funs[b.name] = ca.Function(f"rows_{b.name}", [s, t], [rows[b.name]])
+    return funs
+
+
+def _aux_rows(problem: OcpProblem, name: str, s: ca.SX, aux: ca.SX, limit: ca.SX) -> ca.SX:
+    """The rows of a block with auxiliary variables at one point of a joint-space motion."""
+    if name == "condition_max":
+        jac = problem.robot.function("kinematics")(s[0:3])[7]
+        return condition.condition_rows(jac, aux[0], limit,
+                                        condition.ConditionScale.of(problem.robot))
+    raise KeyError(name)
+
+
+def _aux_guess(problem: OcpProblem, name: str, s: np.ndarray) -> np.ndarray:
+    """Starting values of a block's auxiliary variables at the states ``s`` (12, n):
+    (aux, n) flattened column by column, as the NLP stores them."""
+    if name == "condition_max":
+        tau = condition.aux_guess(problem.robot, s[0:3].T, block_limit(problem, name),
+                                  condition.ConditionScale.of(problem.robot))
+        return tau.ravel(order="F")
+    raise KeyError(name)
+
+
+def _aux_margin(problem: OcpProblem, name: str, s: np.ndarray) -> float:
+    """The relative margin of a block with auxiliary variables at the states ``s``
+    (12, n), from the limit itself: (c - cond(J)) / c for ``condition_max``."""
+    if name == "condition_max":
+        return condition.relative_margin(problem.robot, s[0:3].T, block_limit(problem, name))
+    raise KeyError(name)
 
 
 def grid_states(nodes: np.ndarray, jerk: np.ndarray, duration: float
@@ -520,6 +581,20 @@ def _points(problem: OcpProblem, block: RowBlock) -> tuple[str, ...]:
     return where
 
 
+def _point_count(problem: OcpProblem, block: RowBlock) -> int:
+    """How many points a block is constrained at (see :func:`_points`)."""
+    n_int = problem.options.intervals
+    per = {"nodes": n_int + 1, "mid": n_int, "quarters": 2 * n_int, "ends": n_int}
+    return sum(per[k] for k in _points(problem, block))
+
+
+def aux_layout(problem: OcpProblem, blocks: tuple[str, ...]) -> list[tuple[str, int]]:
+    """(block, variables) of the auxiliary variables of the named blocks, in the order the
+    NLP appends them after the trajectory's variables (the blocks' order)."""
+    return [(b.name, b.aux * _point_count(problem, b)) for b in all_blocks(problem)
+            if b.name in blocks and b.aux]
+
+
 # ====================================================================== screening
 #: A block joins the NLP when, at the initial guess, one of its rows comes within this
 #: fraction of its scale from a bound (see :func:`block_margins`).
@@ -536,6 +611,9 @@ def block_margins(problem: OcpProblem, nodes: np.ndarray, jerk: np.ndarray, dura
     The margin of a row is its distance to the nearest finite bound over a scale: the
     bound's span when both bounds are finite, else the bound's magnitude (or the row's
     largest magnitude on the grid when the bound is 0). Negative: the row is violated.
+    A block with auxiliary variables has its limit's own margin instead (its rows depend
+    on variables a guess does not have): (c - cond) / c for ``condition_max``, the
+    condition number from a numeric SVD of dH/dq.
     """
     evs = evaluators(problem)
     pts = grid_states(np.asarray(nodes, dtype=float), np.asarray(jerk, dtype=float),
@@ -545,6 +623,9 @@ def block_margins(problem: OcpProblem, nodes: np.ndarray, jerk: np.ndarray, dura
     for name in names:
         where = _points(problem, byname[name])
         s = np.hstack([pts[k][0] for k in where])
+        if byname[name].aux:
+            out[name] = _aux_margin(problem, name, s)
+            continue
         t = np.concatenate([pts[k][1] for k in where])
         g = np.asarray(evs[name].map(s.shape[1])(s, t[None, :]))
         lo, hi = block_bounds(problem, name)
@@ -587,6 +668,10 @@ class Built:
     blocks: tuple[str, ...]
     #: (name, rows) of the constraint vector g in order: "dynamics", the blocks, "boundary".
     segments: list[tuple[str, int]]
+    #: Size of the trajectory's part of the variables (the first n_main of x).
+    n_main: int = 0
+    #: (block, variables) of the auxiliary variables after them (:func:`aux_layout`).
+    aux: list[tuple[str, int]] = field(default_factory=list)
     solvers: dict[str, ca.Function] = field(default_factory=dict)
     build_time: float = 0.0
 
@@ -604,7 +689,9 @@ class Transcription(ABC):
 
     @abstractmethod
     def initial_guess(self, problem: OcpProblem, previous: Any = None) -> np.ndarray:
-        """The NLP's variables to start from: the reference, or an earlier trajectory."""
+        """The trajectory's variables to start from (the first :meth:`main_size` of the
+        NLP's; :func:`solve_ocp` adds any auxiliary ones): the reference, or an earlier
+        trajectory."""
 
     @abstractmethod
     def trajectory(self, problem: OcpProblem, nodes: np.ndarray, jerk: np.ndarray,
@@ -619,7 +706,13 @@ class Transcription(ABC):
 
     @abstractmethod
     def unpack(self, problem: OcpProblem, w: np.ndarray) -> tuple:
-        """(nodes, jerk, duration) of the NLP's variable vector."""
+        """(nodes, jerk, duration) of the NLP's variable vector (auxiliary variables after
+        the trajectory's first :meth:`main_size` are ignored)."""
+
+    @abstractmethod
+    def main_size(self, problem: OcpProblem) -> int:
+        """The number of the trajectory's variables (the NLP's first; any auxiliary
+        variables of the constraint blocks follow them)."""
 
     @abstractmethod
     def parameters(self, problem: OcpProblem, blocks: tuple[str, ...]) -> np.ndarray:
@@ -646,11 +739,15 @@ class MultipleShootingJerk(Transcription):
     def _flow(x: Any, v: Any, a: Any, u: Any, h: Any) -> tuple[Any, Any, Any]:
         return (x + h * v + h**2 / 2 * a + h**3 / 6 * u, v + h * a + h**2 / 2 * u, a + h * u)
 
-    def _decision(self, problem: OcpProblem, opti: ca.Opti, ref: ca.MX) -> tuple:
-        """The NLP's variables: (w, nodes, jerk, duration, h), with the dynamics added."""
+    def main_size(self, problem: OcpProblem) -> int:  # noqa: D102
         n_int, n = self._sizes(problem)
-        n_w = 3 * n * (n_int + 1) + n * n_int + 1
-        w = opti.variable(n_w)
+        return 3 * n * (n_int + 1) + n * n_int + 1
+
+    def _decision(self, problem: OcpProblem, opti: ca.Opti, ref: ca.MX, w: ca.MX) -> tuple:
+        """The trajectory from its variables ``w`` (:meth:`main_size`): (nodes, jerk,
+        duration, h), with the dynamics added."""
+        n_int, n = self._sizes(problem)
+        n_w = self.main_size(problem)
         nodes = ca.reshape(w[: 3 * n * (n_int + 1)], 3 * n, n_int + 1)
         jerk = ca.reshape(w[3 * n * (n_int + 1): n_w - 1], n, n_int)
         duration = w[n_w - 1]
@@ -658,7 +755,7 @@ class MultipleShootingJerk(Transcription):
         x, v, a = nodes[:n, :], nodes[n: 2 * n, :], nodes[2 * n:, :]
         xn, vn, an = self._flow(x[:, :-1], v[:, :-1], a[:, :-1], jerk, h)
         opti.subject_to(ca.vertcat(xn, vn, an) == nodes[:, 1:])
-        return w, nodes, jerk, duration, h
+        return nodes, jerk, duration, h
 
     @staticmethod
     def _step(problem: OcpProblem, duration: ca.MX) -> Any:
@@ -674,12 +771,18 @@ class MultipleShootingJerk(Transcription):
         n_rows = sum(b.size for b in used)
         t_ref = problem.reference.duration
         opti = ca.Opti()
-        n_p = 2 * n_rows + 6 * (n_int + 1) + 3 * n_int
+        # parameters: the rows' bounds, the reference, the limits of the blocks with
+        # auxiliary variables
+        n_ref = 2 * n_rows + 6 * (n_int + 1) + 3 * n_int
+        n_p = n_ref + sum(1 for b in used if b.aux)
         p = opti.parameter(n_p)
         ref = ca.reshape(p[2 * n_rows: 2 * n_rows + 6 * (n_int + 1)], 6, n_int + 1)
-        ref_jerk = ca.reshape(p[2 * n_rows + 6 * (n_int + 1):], 3, n_int)
-        # ---- variables and dynamics
-        w, nodes, jerk, duration, h = self._decision(problem, opti, ref)
+        ref_jerk = ca.reshape(p[2 * n_rows + 6 * (n_int + 1): n_ref], 3, n_int)
+        # ---- variables (the trajectory's, then the blocks' auxiliary ones) and dynamics
+        n_main = self.main_size(problem)
+        aux = aux_layout(problem, blocks)
+        w = opti.variable(n_main + sum(size for _, size in aux))
+        nodes, jerk, duration, h = self._decision(problem, opti, ref, w[:n_main])
         segments = [("dynamics", opti.ng)]
         x, v, a = nodes[:n, :], nodes[n: 2 * n, :], nodes[2 * n:, :]
         # ---- objective
@@ -694,12 +797,18 @@ class MultipleShootingJerk(Transcription):
                    ca.horzcat(*((ca.DM(np.arange(n_int)).T + f) * h for f in (0.25, 0.75)))),
                "ends": (ca.vertcat(nodes[:, 1:], jerk), tn[:, 1:])}
         evs = evaluators(problem)
-        offset = 0
+        offset, aux_at, limit_at = 0, n_main, n_ref
         for block in used:
             where = _points(problem, block)
             s = ca.horzcat(*(pts[k][0] for k in where))
             t = ca.horzcat(*(pts[k][1] for k in where))
-            g = evs[block.name].map(s.shape[1])(s, t)
+            n_pts = s.shape[1]
+            if block.aux:
+                aux_w = ca.reshape(w[aux_at: aux_at + block.aux * n_pts], block.aux, n_pts)
+                g = evs[block.name].map(n_pts)(s, t, aux_w, ca.repmat(p[limit_at], 1, n_pts))
+                aux_at, limit_at = aux_at + block.aux * n_pts, limit_at + 1
+            else:
+                g = evs[block.name].map(n_pts)(s, t)
             lo = p[offset: offset + block.size]
             hi = p[n_rows + offset: n_rows + offset + block.size]
             offset += block.size
@@ -714,6 +823,7 @@ class MultipleShootingJerk(Transcription):
             nlp={"x": w, "p": p, "f": opti.f, "g": opti.g},
             bounds=ca.Function("bounds", [p], [opti.lbg, opti.ubg]),
             n_w=w.shape[0], n_p=n_p, blocks=tuple(b.name for b in used), segments=segments,
+            n_main=n_main, aux=aux,
         )
         built.build_time = time.perf_counter() - start
         return built
@@ -727,7 +837,7 @@ class MultipleShootingJerk(Transcription):
     def unpack(self, problem: OcpProblem, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """(nodes (3 n, N + 1), jerk (n, N), duration s) of the NLP's variable vector."""
         n_int, n = self._sizes(problem)
-        w = np.asarray(w, dtype=float).ravel()
+        w = np.asarray(w, dtype=float).ravel()[: self.main_size(problem)]
         k = 3 * n * (n_int + 1)
         return (w[:k].reshape(3 * n, n_int + 1, order="F"),
                 w[k: k + n * n_int].reshape(n, n_int, order="F"), float(w[-1]))
@@ -797,7 +907,9 @@ class MultipleShootingJerk(Transcription):
         q, dq, _ddq, _ = problem.reference.evaluate(t)
         tm = (np.arange(n_int) + 0.5) * t_ref / n_int
         jm = problem.reference.evaluate(tm)[3]
-        return np.concatenate([lo, hi, np.hstack([q, dq]).ravel(), jm.ravel()])
+        limits = [block_limit(problem, b.name) for b in all_blocks(problem)
+                  if b.name in blocks and b.aux]
+        return np.concatenate([lo, hi, np.hstack([q, dq]).ravel(), jm.ravel(), limits])
 
     def initial_guess(self, problem: OcpProblem, previous: Any = None) -> np.ndarray:  # noqa: D102
         return self.pack(*self.guess_states(problem, previous))
@@ -880,9 +992,12 @@ class BSplineJerk(MultipleShootingJerk):
         q = problem.reference.evaluate(np.array([0.0, problem.reference.duration]))[0]
         return q[0], q[1]
 
-    def _decision(self, problem: OcpProblem, opti: ca.Opti, ref: ca.MX) -> tuple:  # noqa: D102
+    def main_size(self, problem: OcpProblem) -> int:  # noqa: D102
         n_int, n = self._sizes(problem)
-        w = opti.variable(n * (n_int - 3) + 1)
+        return n * (n_int - 3) + 1
+
+    def _decision(self, problem: OcpProblem, opti: ca.Opti, ref: ca.MX, w: ca.MX) -> tuple:  # noqa: D102
+        n_int, n = self._sizes(problem)
         start, end = (ca.DM(e) if isinstance(e, np.ndarray) else e
                       for e in self._ends(problem, ref))
         c = ca.horzcat(ca.repmat(start, 1, 3), ca.reshape(w[:-1], n, n_int - 3),
@@ -890,7 +1005,7 @@ class BSplineJerk(MultipleShootingJerk):
         duration = w[-1]
         h = self._step(problem, duration)
         nodes, jerk = _spline_states(c, h, n_int)
-        return w, nodes, jerk, duration, h
+        return nodes, jerk, duration, h
 
     def _boundary(self, problem: OcpProblem, opti: ca.Opti, x: ca.MX, v: ca.MX, a: ca.MX,
                   ref: ca.MX, duration: ca.MX, t_ref: float) -> None:
@@ -906,7 +1021,8 @@ class BSplineJerk(MultipleShootingJerk):
 
     def unpack(self, problem: OcpProblem, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:  # noqa: D102
         n_int, _ = self._sizes(problem)
-        duration = float(np.asarray(w).ravel()[-1])
+        w = np.asarray(w, dtype=float).ravel()[: self.main_size(problem)]
+        duration = float(w[-1])
         h = (problem.reference.duration if problem.mode == "track" else duration) / n_int
         nodes, jerk = _spline_states(self._control_points(problem, w), h, n_int)
         return nodes, jerk, duration
@@ -975,6 +1091,9 @@ class OcpSolution:
         Number of NLP solves (1 plus one per screening round that added blocks).
     segments : list of (str, int)
         The rows of the final NLP's constraint vector, in order (to carry multipliers over).
+    aux : list of (str, int)
+        The blocks' auxiliary variables at the end of ``w``, in order (see
+        :func:`aux_layout`; to carry them over).
     """
 
     trajectory: JointTrajectory | PathTrajectory
@@ -994,6 +1113,7 @@ class OcpSolution:
     screened: dict = field(default_factory=dict)
     rounds: int = 1
     segments: list = field(default_factory=list)
+    aux: list = field(default_factory=list)
 
 
 _CACHE: OrderedDict[str, Built] = OrderedDict()
@@ -1072,6 +1192,45 @@ def _map_duals(lam: np.ndarray, old: list[tuple[str, int]], new: Built) -> np.nd
     return np.concatenate([pieces.get(name, np.zeros(size)) for name, size in new.segments])
 
 
+def _map_primal(problem: OcpProblem, tr: Transcription, w: np.ndarray,
+                lam_x: np.ndarray | None, old: list[tuple[str, int]],
+                new: Built) -> tuple[np.ndarray, np.ndarray]:
+    """Variables and their bound multipliers of an NLP with the auxiliary layout ``old``
+    (:func:`aux_layout`) carried over to ``new``: the trajectory's part as it is, the
+    auxiliary variables of blocks in both as they are, those of new blocks started at
+    :func:`_aux_guess` on the trajectory, with zero multipliers.
+
+    Parameters
+    ----------
+    w : numpy.ndarray
+        The variables: the trajectory's (:meth:`Transcription.main_size`), then the
+        auxiliary ones of ``old``.
+    lam_x : numpy.ndarray or None
+        Their multipliers (None: zeros).
+    """
+    w = np.asarray(w, dtype=float).ravel()
+    lam = np.zeros_like(w) if lam_x is None else np.asarray(lam_x, dtype=float).ravel()
+    n_main = new.n_main  # the same transcription and problem structure as w's
+    kept, start = {}, n_main
+    for name, size in old:
+        kept[name] = (w[start: start + size], lam[start: start + size])
+        start += size
+    xs, ls = [w[:n_main]], [lam[:n_main]]
+    states = None
+    for name, size in new.aux:
+        if name in kept:
+            x_part, l_part = kept[name]
+        else:
+            if states is None:
+                states = grid_states(*tr.unpack(problem, w))
+            block = next(b for b in all_blocks(problem) if b.name == name)
+            s = np.hstack([states[k][0] for k in _points(problem, block)])
+            x_part, l_part = _aux_guess(problem, name, s), np.zeros(size)
+        xs.append(x_part)
+        ls.append(l_part)
+    return np.concatenate(xs), np.concatenate(ls)
+
+
 @dataclass
 class _Round:
     """One IPOPT solve of the screening loop."""
@@ -1123,7 +1282,7 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
         when the structure is the same, else its trajectory is interpolated onto the new
         grid.
     transcription : Transcription, optional
-        Default :class:`MultipleShootingJerk`.
+        Default: the one the options ask for (:func:`transcription_for`).
 
     Returns
     -------
@@ -1151,11 +1310,12 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
     if same:
         lam_g = (warm_start.lam_g if built.blocks == warm_start.blocks
                  else _map_duals(warm_start.lam_g, warm_start.segments, built))
-        args: dict[str, Any] = {"x0": warm_start.w, "lam_g0": lam_g,
-                                "lam_x0": warm_start.lam_x}
+        x0, lam_x0 = _map_primal(problem, tr, warm_start.w, warm_start.lam_x,
+                                 warm_start.aux, built)
+        args: dict[str, Any] = {"x0": x0, "lam_g0": lam_g, "lam_x0": lam_x0}
         warm = True
     else:
-        args = {"x0": w0}
+        args = {"x0": _map_primal(problem, tr, w0, None, [], built)[0]}
         warm = False
     rounds: list[_Round] = []
     started_warm = warm
@@ -1173,7 +1333,9 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
             break
         new, build_time = _built(problem, tr, tuple(n for n in blocks_in_force(problem)
                                                     if n in built.blocks or n in joining))
-        args = {"x0": w, "lam_x0": np.asarray(last.res["lam_x"]).ravel(),
+        x0, lam_x0 = _map_primal(problem, tr, w, np.asarray(last.res["lam_x"]).ravel(),
+                                 built.aux, new)
+        args = {"x0": x0, "lam_x0": lam_x0,
                 "lam_g0": _map_duals(np.asarray(last.res["lam_g"]).ravel(), built.segments,
                                      new)}
         built, warm = new, True
@@ -1189,7 +1351,7 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
         w=w, lam_g=np.asarray(last.res["lam_g"]).ravel(),
         lam_x=np.asarray(last.res["lam_x"]).ravel(), key=problem.key, stats=stats,
         blocks=built.blocks, screened=margins, rounds=len(rounds),
-        segments=list(built.segments),
+        segments=list(built.segments), aux=list(built.aux),
     )
 
 
@@ -1235,12 +1397,14 @@ def check_feasibility(problem: OcpProblem, rate: float = 1000.0) -> None:
     """Diagnose infeasibility before the optimiser runs.
 
     Along the reference, sampled at ``rate`` Hz: every pose must be reachable within the
-    workspace limits; for ``time_optimal`` and ``shaped`` (the path is kept) every pose
-    must lie in the patient's range of motion, and for ``track`` the start and end poses
-    must; and the static forces (gravity, the patient load and the ankle's stiffness, at
-    rest) must lie within the force limits: at every pose for the path modes, because a
-    plan that keeps the path must be able to stop and hold anywhere on it, and at the
-    start and end poses for ``track`` (where the plan rests; between them it may deviate).
+    workspace limits (in ``track`` the condition number at the start and end poses only:
+    between them the plan may deviate, and the NLP bounds it); for ``time_optimal`` and
+    ``shaped`` (the path is kept) every pose must lie in the patient's range of motion,
+    and for ``track`` the start and end poses must; and the static forces (gravity, the
+    patient load and the ankle's stiffness, at rest) must lie within the force limits: at
+    every pose for the path modes, because a plan that keeps the path must be able to stop
+    and hold anywhere on it, and at the start and end poses for ``track`` (where the plan
+    rests; between them it may deviate).
 
     Raises
     ------
@@ -1259,6 +1423,10 @@ def check_feasibility(problem: OcpProblem, rate: float = 1000.0) -> None:
 
 def _check_workspace(problem: OcpProblem, t: np.ndarray, q: np.ndarray) -> None:
     margins = problem.robot.workspace_margins(q, problem.limits)
+    if not problem.is_path_mode and "condition_max" in margins:
+        ends = np.full(q.shape[0], np.inf)
+        ends[[0, -1]] = margins["condition_max"][[0, -1]]
+        margins["condition_max"] = ends
     for key, m in margins.items():
         bad = np.flatnonzero(~(m >= 0))
         if bad.size:
