@@ -258,6 +258,9 @@ class PhasedBSpline(Transcription):
             t0 = t0 + duration
         return parts
 
+    def main_size(self, problem: OcpProblem) -> int:  # noqa: D102
+        return self._sizes(phases_of(problem))[1]
+
     # ------------------------------------------------------------------ the NLP
     def build(self, problem: OcpProblem, blocks: tuple[str, ...],  # noqa: D102
               extra: tuple = ()) -> Built:
@@ -301,7 +304,7 @@ class PhasedBSpline(Transcription):
         built = Built(nlp={"x": w, "p": p, "f": opti.f, "g": opti.g},
                       bounds=ca.Function("bounds", [p], [opti.lbg, opti.ubg]),
                       n_w=n_w, n_p=n_p, blocks=tuple(b.name for b in used),
-                      segments=segments, extra=tuple(extra))
+                      segments=segments, n_main=n_w, extra=tuple(extra))
         built.build_time = time.perf_counter() - start
         return built
 
