@@ -175,14 +175,29 @@ def _force_margins(d: DenseTrajectory, limits: Limits) -> list[Margin]:
     return out
 
 
+def _steps(d: DenseTrajectory, lower: np.ndarray) -> np.ndarray:
+    """|difference quotient| of ``lower`` over each step of the grid, at the step's first
+    sample (the last sample gets 0), (N, 3).
+
+    It is the mean of the next derivative over the step, so it never passes a bound that
+    the derivative keeps; where ``lower`` jumps (e.g. the slider acceleration of a path-mode
+    plan that crosses a jump of the reference's acceleration at speed), it does, although
+    the derivative sampled on either side of the jump may be small.
+    """
+    q = np.abs(np.diff(lower, axis=0)) / np.diff(d.t)[:, None]
+    return np.vstack([q, np.zeros((1, lower.shape[1]))])
+
+
 def _rate_margins(d: DenseTrajectory, limits: Limits) -> list[Margin]:
     out = []
-    for key, arr, unit in (("slider_velocity", d.dH, "m/s"),
-                           ("slider_acceleration", d.ddH, "m/s^2"),
-                           ("slider_jerk", d.dddH, "m/s^3")):
+    for key, arr, lower, unit in (("slider_velocity", d.dH, d.H, "m/s"),
+                                  ("slider_acceleration", d.ddH, d.dH, "m/s^2"),
+                                  ("slider_jerk", d.dddH, d.ddH, "m/s^3")):
         bound = getattr(limits, key)
         if bound is not None:
-            out.append(_margin(key, np.abs(arr), bound, True, unit, d.t))
+            # the sampled derivative and the difference quotients of the one below it
+            value = np.maximum(np.abs(arr), _steps(d, lower))
+            out.append(_margin(key, value, bound, True, unit, d.t))
     if limits.platform_speed is not None:
         speed = np.linalg.norm(d.omega, axis=1)
         out.append(_margin("platform_speed", speed, limits.platform_speed, True, "rad/s", d.t))
