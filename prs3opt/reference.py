@@ -131,6 +131,23 @@ class Reference(ABC):
         return tuple(np.asarray(o).T.reshape(t.size, 3) for o in out)  # type: ignore[return-value]
 
 
+class _Oscillation:
+    """What the periodic references share: ``cycles`` periods of ``period`` s, faded at both
+    ends over ``fade`` s (the dataclasses using it declare those fields)."""
+
+    period: float
+    cycles: float
+    fade: float
+    duration: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "duration", float(self.cycles * self.period))
+
+    def segments(self) -> tuple[Segment, ...]:
+        """The fade-in, the steady part and the fade-out (see :func:`_faded`)."""
+        return _faded(self.duration, self.fade)
+
+
 @dataclass(frozen=True, eq=False)
 class ExpressionReference(Reference):
     """A reference given by three expressions of ``t`` (the foundation's ``motion:`` format).
@@ -160,7 +177,7 @@ class ExpressionReference(Reference):
 
 
 @dataclass(frozen=True, eq=False)
-class SineReference(Reference):
+class SineReference(_Oscillation, Reference):
     """``q(t) = center + e(t) amplitude sin(2 pi t / period + phase)`` per coordinate.
 
     Parameters
@@ -185,12 +202,6 @@ class SineReference(Reference):
     fade: float = 0.0
     duration: float = field(init=False)
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "duration", float(self.cycles * self.period))
-
-    def segments(self) -> tuple[Segment, ...]:  # noqa: D102
-        return _faded(self.duration, self.fade)
-
     def expression(self, t: ca.SX) -> ca.SX:  # noqa: D102
         env = _envelope(t, self.duration, self.fade)
         s = ca.sin(2.0 * np.pi * t / self.period + self.phase)
@@ -199,7 +210,7 @@ class SineReference(Reference):
 
 
 @dataclass(frozen=True, eq=False)
-class CircumductionReference(Reference):
+class CircumductionReference(_Oscillation, Reference):
     """An ellipse in (alpha, beta): ``alpha = c_a + e a sin(w t + phase)``,
     ``beta = c_b + e b cos(w t + phase)``, with ``w = +-2 pi / period``.
 
@@ -225,12 +236,6 @@ class CircumductionReference(Reference):
     fade: float = 0.0
     clockwise: bool = False
     duration: float = field(init=False)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "duration", float(self.cycles * self.period))
-
-    def segments(self) -> tuple[Segment, ...]:  # noqa: D102
-        return _faded(self.duration, self.fade)
 
     def expression(self, t: ca.SX) -> ca.SX:  # noqa: D102
         env = _envelope(t, self.duration, self.fade)
