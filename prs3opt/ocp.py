@@ -29,7 +29,10 @@ Gauss-Newton Hessian (the default) as compiled C with compiled Jacobians in trac
 the virtual machine in the path modes, or expanded to SX for the exact Hessian. In ``track``
 the condition-number limit is a block too, with one auxiliary variable per node appended
 after the trajectory's variables (:mod:`prs3opt.condition`). Blocks far from their limits
-are left out of the NLP and checked after the solve (:func:`solve_ocp`).
+are left out of the NLP and checked after the solve (:func:`solve_ocp`). In the path modes,
+refinement adds check points after a solve where rows bulge past their bounds between the
+grid's, and at the junctions of the reference's pieces where a plan passes badly
+(:mod:`prs3opt.junctions`), and solves again (:meth:`MultipleShootingJerk.refine`).
 Every limit value is a parameter of the NLP, so re-planning with changed limits reuses the
 built solver and warm starts from the previous solution.
 """
@@ -69,6 +72,7 @@ __all__ = [
     "TRANSCRIPTIONS",
     "BSplineJerk",
     "RowBlock",
+    "bulges",
     "transcription_for",
     "load_function",
     "solve_ocp",
@@ -677,6 +681,90 @@ def _relative_margin(g: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
     return worst
 
 
+#: Samples per interval of the check for rows that bulge past their bounds between the
+#: check points after a solve (see :func:`bulges`).
+REFINE_SAMPLES = 32
+#: A check point joins where a row passes its bound between check points by more than this
+#: fraction of the dense check's relative tolerance.
+REFINE_FRACTION = 0.5
+#: Largest spacing of those samples in the B-spline transcription's path modes, s (half
+#: the dense check's 1 ms: its rows peak sharply where sigma's rates change fast).
+REFINE_SPACING = 5e-4
+
+
+def bulges(problem: OcpProblem, name: str, g: np.ndarray, samples: int) -> list[tuple[int, float]]:
+    """Where a block's rows pass their (backed-off) bounds between check points.
+
+    Parameters
+    ----------
+    g : numpy.ndarray
+        (size, intervals x (samples + 1)): the rows at fractions
+        ``linspace(0, 1, samples + 1)`` of every interval, interval-major.
+
+    Returns
+    -------
+    list of (int, float)
+        (interval, fraction) where the excess peaks, one per interval whose excess passes
+        :data:`REFINE_FRACTION` x the dense relative tolerance x the bound's magnitude.
+    """
+    from prs3opt.verify import RELATIVE_TOLERANCE
+
+    lo, hi = block_bounds(problem, name)
+    both = np.r_[lo, hi]
+    mag = np.nanmax(np.abs(np.where(np.isfinite(both), both, np.nan)))
+    tol = REFINE_FRACTION * RELATIVE_TOLERANCE * mag
+    frac = np.linspace(0.0, 1.0, samples + 1)
+    excess = np.maximum(g - hi[:, None], lo[:, None] - g).max(axis=0).reshape(-1, frac.size)
+    return [(int(i), float(frac[int(np.argmax(excess[i]))]))
+            for i in np.flatnonzero(excess.max(axis=1) > tol)]
+
+
+#: A junction's check point moves to the neighbouring interval when its crossing fraction
+#: comes this close to 0 or 1 (see :meth:`MultipleShootingJerk.refine`).
+JUNCTION_END = 1e-6
+
+
+def _junction_name(entry: tuple) -> str:
+    """The name of a junction's check point (``("junction", sigma, k)``) among the NLP's
+    auxiliary variables and rows."""
+    return f"junction@{entry[1]!r}@{entry[2]}"
+
+
+def _junction_entry(name: str) -> tuple:
+    _tag, sigma, k = name.split("@")
+    return ("junction", float(sigma), int(k))
+
+
+def _junction_at(problem: OcpProblem, sigma: float):
+    from prs3opt.junctions import junctions_of
+
+    return next(j for j in junctions_of(problem.reference) if j.sigma == sigma)
+
+
+def _aux_values(built: Built, w: np.ndarray) -> dict[str, np.ndarray]:
+    """The auxiliary variables of a solution, by name (see :attr:`Built.aux`)."""
+    out, start = {}, built.n_main
+    for name, size in built.aux:
+        out[name] = np.asarray(w[start: start + size])
+        start += size
+    return out
+
+
+def _junction_excess(problem: OcpProblem, junction, rates: np.ndarray, t: float,
+                     blocks: tuple[str, ...]) -> float:
+    """How far a plan passes a junction badly: sd where sigma must stop, and the slider
+    jerk's largest excess over its (backed-off) bounds from either side, m/s^3 (only with
+    the jerk block in the NLP); <= 0 when it passes well."""
+    from prs3opt.junctions import junction_rows
+
+    excess = float(rates[0]) if junction.stop else -np.inf
+    if junction.jerk_jump and "slider_jerk" in blocks:
+        lo, hi = block_bounds(problem, "slider_jerk")
+        g = np.asarray(junction_rows(problem, junction)(rates, t)).ravel()
+        excess = max(excess, float(np.max(np.r_[g - np.r_[hi, hi], np.r_[lo, lo] - g])))
+    return excess
+
+
 def _screened(problem: OcpProblem, guess: tuple) -> tuple[str, ...]:
     """The blocks to start from: those near a bound at the guess (all, when screening is
     off or in ``time_optimal``, whose solution moves far from its reference timing)."""
@@ -707,6 +795,9 @@ class Built:
     build_time: float = 0.0
     #: Check points added by refinement (see :meth:`Transcription.refine`), in order.
     extra: tuple = ()
+    #: The junctions' rows (the ``junction@`` segments of g, in order) whose curvature the
+    #: Gauss-Newton Hessian keeps (see :func:`_objective_hessian`), or None.
+    curved: ca.MX | None = None
 
 
 class Transcription(ABC):
@@ -763,9 +854,14 @@ class Transcription(ABC):
         return block_margins(problem, *self.unpack(problem, w), names)
 
     def refine(self, problem: OcpProblem, w: np.ndarray, built: Built) -> tuple:
-        """Check points to add where the rows pass their bounds between the NLP's check
-        points (none by default: the midpoints and quarters suffice)."""
-        return ()
+        """The check points the NLP should have after a solve ``w``, beyond the grid's:
+        ``built.extra`` when nothing changes (the default)."""
+        return built.extra
+
+    def aux_guess(self, problem: OcpProblem, w: np.ndarray, name: str) -> np.ndarray | None:
+        """Starting values of the transcription's own auxiliary variable ``name`` on the
+        solution ``w`` (None: not the transcription's, a block's)."""
+        return None
 
 
 class MultipleShootingJerk(Transcription):
@@ -813,7 +909,8 @@ class MultipleShootingJerk(Transcription):
         t_ref = problem.reference.duration
         return (t_ref if problem.mode == "track" else duration) / problem.options.intervals
 
-    def build(self, problem: OcpProblem, blocks: tuple[str, ...]) -> Built:  # noqa: D102
+    def build(self, problem: OcpProblem, blocks: tuple[str, ...],  # noqa: D102
+              extra: tuple = ()) -> Built:
         start = time.perf_counter()
         n_int, n = self._sizes(problem)
         used = [b for b in all_blocks(problem) if b.name in blocks]
@@ -829,7 +926,8 @@ class MultipleShootingJerk(Transcription):
         ref_jerk = ca.reshape(p[2 * n_rows + 6 * (n_int + 1): n_ref], 3, n_int)
         # ---- variables (the trajectory's, then the blocks' auxiliary ones) and dynamics
         n_main = self.main_size(problem)
-        aux = aux_layout(problem, blocks)
+        crossings = [e for e in extra if e[0] == "junction"]
+        aux = aux_layout(problem, blocks) + [(_junction_name(e), 1) for e in crossings]
         w = opti.variable(n_main + sum(size for _, size in aux))
         nodes, jerk, duration, h = self._decision(problem, opti, ref, w[:n_main])
         segments = [("dynamics", opti.ng)]
@@ -847,6 +945,7 @@ class MultipleShootingJerk(Transcription):
                "ends": (ca.vertcat(nodes[:, 1:], jerk), tn[:, 1:])}
         evs = evaluators(problem)
         offset, aux_at, limit_at = 0, n_main, n_ref
+        row_bounds = {}
         for block in used:
             where = _points(problem, block)
             s = ca.horzcat(*(pts[k][0] for k in where))
@@ -860,10 +959,26 @@ class MultipleShootingJerk(Transcription):
                 g = evs[block.name].map(n_pts)(s, t)
             lo = p[offset: offset + block.size]
             hi = p[n_rows + offset: n_rows + offset + block.size]
+            row_bounds[block.name] = (lo, hi)
             offset += block.size
             opti.subject_to(opti.bounded(ca.repmat(lo, 1, s.shape[1]), g,
                                          ca.repmat(hi, 1, s.shape[1])))
             segments.append((block.name, block.size * s.shape[1]))
+        # ---- check points added by refinement: where rows bulged, the junctions' crossings
+        for entry in extra:
+            if entry[0] == "point" and entry[1] in row_bounds:
+                _tag, name, i, f = entry
+                st = ca.vertcat(*self._flow(x[:, i], v[:, i], a[:, i], jerk[:, i], f * h),
+                                jerk[:, i])
+                lo, hi = row_bounds[name]
+                opti.subject_to(opti.bounded(lo, evs[name](st, (i + f) * h), hi))
+                segments.append((f"point@{name}@{i}@{f!r}", lo.shape[0]))
+        curved = []
+        for entry in crossings:
+            curved.append(self._junction(problem, opti, entry, w[aux_at], (x, v, a, jerk), h,
+                                         row_bounds.get("slider_jerk")))
+            aux_at += 1
+            segments.append((_junction_name(entry), curved[-1].shape[0]))
         # ---- boundary conditions and mode constraints
         n_before = opti.ng
         self._boundary(problem, opti, x, v, a, ref, duration, t_ref)
@@ -872,10 +987,121 @@ class MultipleShootingJerk(Transcription):
             nlp={"x": w, "p": p, "f": opti.f, "g": opti.g},
             bounds=ca.Function("bounds", [p], [opti.lbg, opti.ubg]),
             n_w=w.shape[0], n_p=n_p, blocks=tuple(b.name for b in used), segments=segments,
-            n_main=n_main, aux=aux,
+            n_main=n_main, aux=aux, extra=tuple(extra),
+            curved=ca.vertcat(*curved) if curved else None,
         )
         built.build_time = time.perf_counter() - start
         return built
+
+    def _junction(self, problem: OcpProblem, opti: ca.Opti, entry: tuple, u: ca.MX,
+                  states: tuple, h: Any, jerk_bounds: tuple | None) -> ca.MX:
+        """A junction's check point: sigma crosses it at fraction ``u`` of interval k;
+        there sd = 0 where q'' jumps, and the slider jerk within its bounds from both
+        sides where q''' jumps (see :mod:`prs3opt.junctions`). Returns the rows, as they
+        stand in the NLP's constraint vector."""
+        from prs3opt.junctions import junction_rows
+
+        _tag, sigma, k = entry
+        junction = _junction_at(problem, sigma)
+        x, v, a, jerk = states
+        xs, vs, acc = self._flow(x[0, k], v[0, k], a[0, k], jerk[0, k], u * h)
+        rows, lo, hi = [xs, u], [sigma, 0.0], [sigma, 1.0]
+        if junction.stop:
+            rows.append(vs)
+            lo.append(0.0)
+            hi.append(0.0)
+        if junction.jerk_jump and jerk_bounds is not None:
+            rows.append(junction_rows(problem, junction)(ca.vertcat(vs, acc, jerk[0, k]),
+                                                         (k + u) * h))
+            lo += [jerk_bounds[0]] * 2
+            hi += [jerk_bounds[1]] * 2
+        g = ca.vertcat(*rows)
+        opti.subject_to(opti.bounded(ca.vertcat(*lo), g, ca.vertcat(*hi)))
+        return g
+
+    def _crossings(self, problem: OcpProblem, w: np.ndarray) -> list[tuple]:
+        """(junction, k, u, rates (3,), t) of every junction on a solution: where sigma
+        crosses it (interval k, fraction u), sigma's rates there and the time, s."""
+        from prs3opt.junctions import crossing, junctions_of
+
+        nodes, jerk, duration = self.unpack(problem, w)
+        h = duration / jerk.shape[1]
+        out = []
+        for junction in junctions_of(problem.reference):
+            k, u = crossing(nodes, jerk, h, junction.sigma)
+            _x, vs, acc = self._flow(nodes[0, k], nodes[1, k], nodes[2, k], jerk[0, k], u * h)
+            out.append((junction, k, u, np.array([vs, acc, jerk[0, k]]), (k + u) * h))
+        return out
+
+    def aux_guess(self, problem: OcpProblem, w: np.ndarray, name: str) -> np.ndarray | None:
+        """A junction's crossing fraction on the solution ``w`` (None for other names)."""
+        if not name.startswith("junction@"):
+            return None
+        _tag, sigma, k = _junction_entry(name)
+        from prs3opt.junctions import crossing
+
+        nodes, jerk, duration = self.unpack(problem, w)
+        k_at, u = crossing(nodes, jerk, duration / jerk.shape[1], sigma)
+        return np.array([u if k_at == k else float(k_at > k)])
+
+    def refine(self, problem: OcpProblem, w: np.ndarray, built: Built) -> tuple:
+        """Path modes: a check point where a row bulges past its bound between the check
+        points (:func:`bulges`: sigma's rates vary fast where a limit binds over a stretch
+        of the path), and one at every junction the solution passes badly (sd > 0 where
+        q'' jumps, the slider jerk past its bound from either side where q''' jumps, see
+        :mod:`prs3opt.junctions`); a junction's check point moves to the next interval when
+        its crossing reaches an end of its own."""
+        if not problem.is_path_mode:
+            return built.extra
+        points = [e for e in built.extra if e[0] == "point"]
+        have = set(points)
+        for name in built.blocks:
+            for i, f in self._bulges(problem, w, name):
+                if ("point", name, i, f) not in have:
+                    points.append(("point", name, i, f))
+                    have.add(points[-1])
+        have = {e[1]: e[2] for e in built.extra if e[0] == "junction"}
+        u_have = _aux_values(built, w)
+        n_int = problem.options.intervals
+        new = {}
+        for junction, k, _u, rates, t in self._crossings(problem, w):
+            if junction.sigma in have:
+                k0 = have[junction.sigma]
+                u0 = float(u_have[_junction_name(("junction", junction.sigma, k0))][0])
+                step = 1 if u0 >= 1 - JUNCTION_END else -1 if u0 <= JUNCTION_END else 0
+                new[junction.sigma] = int(np.clip(k0 + step, 0, n_int - 1))
+            elif _junction_excess(problem, junction, rates, t, built.blocks) > 0:
+                new[junction.sigma] = k
+        return tuple(points) + tuple(("junction", s, k) for s, k in sorted(new.items()))
+
+    def _bulges(self, problem: OcpProblem, w: np.ndarray, name: str) -> list[tuple]:
+        """(interval, fraction) where a block's rows bulge past their bounds (path modes),
+        sampled at least :data:`REFINE_SAMPLES` times per interval and at most
+        :data:`REFINE_SPACING` apart (finer than the dense check's grid)."""
+        nodes, jerk, duration = self.unpack(problem, w)
+        n_int = jerk.shape[1]
+        h = duration / n_int
+        x, v, a = nodes[0:1, :-1], nodes[1:2, :-1], nodes[2:3, :-1]
+        samples = max(REFINE_SAMPLES, int(np.ceil(h / REFINE_SPACING)))
+        frac = np.linspace(0.0, 1.0, samples + 1)
+        s = np.stack([np.vstack([*self._flow(x, v, a, jerk, f * h), jerk]) for f in frac],
+                     axis=2).reshape(4, -1)
+        t = ((np.arange(n_int)[:, None] + frac[None, :]) * h).reshape(1, -1)
+        g = np.asarray(evaluators(problem)[name].map(s.shape[1])(s, t))
+        return bulges(problem, name, g, samples)
+
+    def margins(self, problem: OcpProblem, w: np.ndarray,  # noqa: D102
+                names: tuple[str, ...]) -> dict[str, float]:
+        out = block_margins(problem, *self.unpack(problem, w), names)
+        if problem.is_path_mode and "slider_jerk" in out:
+            from prs3opt.junctions import junction_rows
+
+            lo, hi = block_bounds(problem, "slider_jerk")
+            for junction, _k, _u, rates, t in self._crossings(problem, w):
+                if junction.jerk_jump:
+                    g = np.asarray(junction_rows(problem, junction)(rates, t)).reshape(2, 3).T
+                    out["slider_jerk"] = min(out["slider_jerk"], _relative_margin(g, lo, hi))
+        return out
 
     def pack(self, nodes: np.ndarray, jerk: np.ndarray, duration: float) -> np.ndarray:
         """The NLP's variable vector of (nodes, jerk, duration) (column-major, as CasADi)."""
@@ -1224,16 +1450,33 @@ def _solver(built: Built, problem: OcpProblem, warm: bool) -> tuple[ca.Function,
 def _objective_hessian(built: Built) -> ca.Function:
     """IPOPT's Hessian of the Lagrangian with the constraints' curvature left out.
 
-    Only sigma_f times the objective's Hessian (a Gauss-Newton-like approximation for the
-    least-squares and smoothness objectives here); IPOPT still converges to a KKT point,
-    the Hessian only shapes its steps.
+    sigma_f times the objective's Hessian (a Gauss-Newton-like approximation for the
+    least-squares and smoothness objectives here), plus the exact curvature of the few rows
+    at the junctions' crossings (:mod:`prs3opt.junctions`); IPOPT still converges to a KKT
+    point, the Hessian only shapes its steps.
     """
     x, p, f, g = (built.nlp[k] for k in ("x", "p", "f", "g"))
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", g.shape[0])
-    hess = ca.hessian(f, x)[0]
-    return ca.Function("hess_lag", [x, p, lam_f, lam_g], [ca.triu(lam_f * hess)],
+    hess = lam_f * ca.hessian(f, x)[0]
+    rows = _junction_rows_index(built)
+    if rows.size:
+        # the junctions' own rows with their curvature: their crossing fractions appear in
+        # no objective term, and without it the KKT matrix is singular along them (from
+        # the rows' own expressions: through g, the whole NLP's graph would be in the way)
+        hess = hess + ca.hessian(ca.dot(lam_g[rows.tolist()], built.curved), x)[0]
+    return ca.Function("hess_lag", [x, p, lam_f, lam_g], [ca.triu(hess)],
                        ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+
+
+def _junction_rows_index(built: Built) -> np.ndarray:
+    """The indices of the junctions' rows in the NLP's constraint vector."""
+    out, start = [], 0
+    for name, size in built.segments:
+        if name.startswith("junction@"):
+            out.extend(range(start, start + size))
+        start += size
+    return np.asarray(out, dtype=int)
 
 
 def _map_duals(lam: np.ndarray, old: list[tuple[str, int]], new: Built) -> np.ndarray:
@@ -1274,6 +1517,8 @@ def _map_primal(problem: OcpProblem, tr: Transcription, w: np.ndarray,
     for name, size in new.aux:
         if name in kept:
             x_part, l_part = kept[name]
+        elif (guess := tr.aux_guess(problem, w, name)) is not None:
+            x_part, l_part = guess, np.zeros(size)
         else:
             if states is None:
                 states = grid_states(*tr.unpack(problem, w))
@@ -1311,7 +1556,10 @@ def _solve_once(problem: OcpProblem, built: Built, tr: Transcription, args: dict
 
 
 #: Most rounds of check-point refinement after a solve (see :meth:`Transcription.refine`).
-MAX_REFINEMENTS = 4
+#: time_optimal rides its limits over whole stretches of the path; each round removes the
+#: bulges it finds and the next solution bulges a little elsewhere: the shipped exercises
+#: need 3 to 10 rounds.
+MAX_REFINEMENTS = 12
 
 
 def transcription_for(problem: OcpProblem) -> Transcription:
@@ -1404,15 +1652,15 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
         left_out = tuple(n for n in blocks_in_force(problem) if n not in built.blocks)
         margins = tr.margins(problem, w, left_out)
         joining = tuple(n for n in left_out if margins[n] < SCREEN_SOLUTION)
-        added: tuple = ()
+        extra = built.extra
         if not joining and refinements < MAX_REFINEMENTS:
-            added = tr.refine(problem, w, built)
-            refinements += bool(added)
-        if not joining and not added:
+            extra = tr.refine(problem, w, built)
+            refinements += extra != built.extra
+        if not joining and extra == built.extra:
             break
         new, build_time = _built(problem, tr, tuple(n for n in blocks_in_force(problem)
                                                     if n in built.blocks or n in joining),
-                                 built.extra + added)
+                                 extra)
         x0, lam_x0 = _map_primal(problem, tr, w, np.asarray(last.res["lam_x"]).ravel(),
                                  built.aux, new)
         args = {"x0": x0, "lam_x0": lam_x0,

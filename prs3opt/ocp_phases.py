@@ -36,8 +36,11 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from prs3opt.junctions import jumps
 from prs3opt.ocp import (
     INSIDE,
+    REFINE_FRACTION,
+    REFINE_SAMPLES,
     Built,
     MultipleShootingJerk,
     OcpProblem,
@@ -49,9 +52,9 @@ from prs3opt.ocp import (
     _spline_states,
     all_blocks,
     block_bounds,
+    bulges,
     hessian_mode,
 )
-from prs3opt.verify import RELATIVE_TOLERANCE
 
 __all__ = ["Phase", "phases_of", "PhasedBSpline", "REFINE_SAMPLES", "REFINE_FRACTION"]
 
@@ -63,14 +66,6 @@ MIN_INTERVALS = 3
 #: also at each interval's end with that interval's control, and every block at the last
 #: node).
 FRACTIONS = (0.0, 0.25, 0.5, 0.75)
-#: Samples per interval of the check after a solve.
-REFINE_SAMPLES = 32
-#: A check point joins where a row passes its bound between check points by more than this
-#: fraction of the dense check's relative tolerance.
-REFINE_FRACTION = 0.5
-#: A jump of q'' (rad/s^2 per s^2 of sigma) larger than this, relative to 1 + |q''|, at a
-#: junction makes the plan stop sigma there.
-JUMP_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -127,15 +122,9 @@ def phases_of(problem: OcpProblem) -> tuple[Phase, ...]:
                  MIN_INTERVALS * len(moving))
     counts = iter(_interval_counts([g.end - g.start for g in moving], budget)) if moving \
         else iter(())
-    joints = np.array([g.start for g in segs[1:]])
-    jumps = np.zeros(len(segs), dtype=bool)
-    if joints.size:
-        left = ref.evaluate(joints - eps)[2]
-        right = ref.evaluate(joints + eps)[2]
-        scale = 1.0 + np.maximum(np.abs(left), np.abs(right)).max(axis=1)
-        jumps[1:] = np.abs(right - left).max(axis=1) > JUMP_TOLERANCE * scale
+    stops = np.r_[False, jumps(ref, np.array([g.start for g in segs[1:]]))[0]]
     return tuple(Phase(float(g.start), float(g.end), g.hold,
-                       HOLD_INTERVALS if g.hold else next(counts), bool(jumps[k]))
+                       HOLD_INTERVALS if g.hold else next(counts), bool(stops[k]))
                  for k, g in enumerate(segs))
 
 
@@ -440,18 +429,13 @@ class PhasedBSpline(Transcription):
         added = []
         have = set(built.extra)
         for name in built.blocks:
-            lo, hi = block_bounds(problem, name)
-            mag = np.nanmax(np.abs(np.where(np.isfinite(np.r_[lo, hi]), np.r_[lo, hi], np.nan)))
-            tol = REFINE_FRACTION * RELATIVE_TOLERANCE * mag
-            for k, g, frac in self._rows_at(problem, w, name, REFINE_SAMPLES):
-                excess = np.maximum(g - hi[:, None], lo[:, None] - g).max(axis=0)
-                excess = excess.reshape(-1, frac.size)  # (intervals, samples)
-                for i in np.flatnonzero(excess.max(axis=1) > tol):
-                    point = (name, k, int(i), float(frac[int(np.argmax(excess[i]))]))
+            for k, g, _frac in self._rows_at(problem, w, name, REFINE_SAMPLES):
+                for i, f in bulges(problem, name, g, REFINE_SAMPLES):
+                    point = (name, k, i, f)
                     if point not in have:
                         added.append(point)
                         have.add(point)
-        return tuple(added)
+        return built.extra + tuple(added)
 
     # ------------------------------------------------------------------ guesses
     def _fit(self, x: np.ndarray, v: np.ndarray, a: np.ndarray, h: float) -> np.ndarray:

@@ -102,6 +102,8 @@ class Plan:
             "solve_time": s.solve_time, "build_time": s.build_time, "warm_start": s.warm,
             "intervals": self.problem.options.intervals,
             "transcription": s.stats.get("transcription", ""), "solver_rounds": s.rounds,
+            "refinements": int(s.stats.get("refinements", 0)),
+            "junctions": [float(e[1]) for e in s.extra if e[0] == "junction"],
             "constraint_blocks": list(s.blocks),
             "screened_out": {k: _finite(v) for k, v in s.screened.items()},
             "dense_rate": float((d.t.size - 1) / max(d.t[-1], 1e-12)),

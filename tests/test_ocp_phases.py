@@ -97,17 +97,3 @@ def test_phased_is_for_time_optimal_only(robot) -> None:
     with pytest.raises(ValueError, match="time_optimal only"):
         transcription_for(problem)
 
-
-def test_dense_check_sees_an_acceleration_jump(robot) -> None:
-    # a sine that starts at its peak after a rest: the reference's acceleration jumps from
-    # 0 where the rest ends; a shaped plan (the default transcription) passes that instant
-    # at speed, so the slider acceleration jumps there while the jerk sampled on either
-    # side stays small: the difference quotients of the acceleration catch it
-    from prs3opt.exceptions import VerificationError
-
-    sine = {"type": "sine", "center": [0.0, 0.0, 0.0], "amplitude": [0.0, 0.0, 0.1],
-            "period": 2.0, "cycles": 1, "phase": float(np.pi / 2)}
-    ex = _exercise(sine, {"start": 0.5, "end": 0.5}, mode="shaped", transcription="auto")
-    with pytest.raises(VerificationError, match="slider_jerk") as err:
-        plan_exercise(ex, robot=robot)
-    assert "slider_jerk" in str(err.value)
