@@ -24,6 +24,7 @@ lint: $(STAMP)
 bench: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python benchmarks/bench_dynamics.py
 	MPLBACKEND=Agg $(BIN)/python benchmarks/bench_ocp.py
+	MPLBACKEND=Agg $(BIN)/python benchmarks/bench_time_optimal.py
 
 clean:
 	rm -rf $(VENV) out
