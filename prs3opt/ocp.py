@@ -1658,9 +1658,10 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
             refinements += extra != built.extra
         if not joining and extra == built.extra:
             break
+        kept = _kept_for_refinement(problem, tr, w, built) if extra != built.extra \
+            else built.blocks
         new, build_time = _built(problem, tr, tuple(n for n in blocks_in_force(problem)
-                                                    if n in built.blocks or n in joining),
-                                 extra)
+                                                    if n in kept or n in joining), extra)
         x0, lam_x0 = _map_primal(problem, tr, w, np.asarray(last.res["lam_x"]).ravel(),
                                  built.aux, new)
         args = {"x0": x0, "lam_x0": lam_x0,
@@ -1684,6 +1685,19 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
         blocks=built.blocks, screened=margins, rounds=len(rounds),
         segments=list(built.segments), extra=built.extra, aux=list(built.aux),
     )
+
+
+def _kept_for_refinement(problem: OcpProblem, tr: Transcription, w: np.ndarray,
+                         built: Built) -> tuple[str, ...]:
+    """The blocks a refined NLP keeps: in ``time_optimal`` (with ``ocp.screening``) those
+    within :data:`SCREEN_GUESS` of a bound at the solution ``w``; the others are left out,
+    checked after each solve and join again as in the screening (:func:`solve_ocp`). The
+    first solve of ``time_optimal`` has every block (its solution moves far from the
+    reference's timing); the refinement rounds after it stay close to it."""
+    if problem.mode != "time_optimal" or not problem.options.screening:
+        return built.blocks
+    margins = tr.margins(problem, w, built.blocks)
+    return tuple(n for n in built.blocks if margins[n] < SCREEN_GUESS)
 
 
 def _raise_solver(rounds: list[_Round]) -> None:
