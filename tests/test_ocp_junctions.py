@@ -130,3 +130,18 @@ def test_shaped_stops_where_the_acceleration_jumps(robot) -> None:
     sigma = plan.solution.trajectory.progress(t)
     sd = plan.solution.trajectory.cubic.sample(np.interp(stops, sigma, t))[1][:, 0]
     assert np.abs(sd).max() < 1e-3
+
+
+def test_refinement_leaves_far_blocks_out_without_changing_the_plan(robot) -> None:
+    ref = {"type": "sequence", "parts": [UP, DOWN]}
+    screened = plan_exercise(_exercise(ref), robot=robot)
+    every = PlanningExercise.model_validate({
+        "robot": "paper", "mode": "time_optimal", "reference": ref,
+        "ocp": {"intervals": 40, "screening": False}})
+    full = plan_exercise(every, robot=robot)
+    assert full.verification.ok and screened.verification.ok
+    # the first solve has every block; the refined NLPs leave the far ones out
+    assert "force" not in screened.solution.blocks
+    assert screened.solution.screened["force"] > ocp.SCREEN_SOLUTION
+    assert set(full.solution.blocks) == set(ocp.blocks_in_force(full.problem))
+    assert screened.duration == pytest.approx(full.duration, rel=1e-6)
