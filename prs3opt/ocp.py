@@ -798,6 +798,10 @@ class Built:
     #: The junctions' rows (the ``junction@`` segments of g, in order) whose curvature the
     #: Gauss-Newton Hessian keeps (see :func:`_objective_hessian`), or None.
     curved: ca.MX | None = None
+    #: ``(x, p) -> (g, jac_g_x)`` assembled from the blocks' own Jacobians where the states
+    #: at the check points are affine in the variables (``track``; :func:`_affine_jacobian`),
+    #: or None (IPOPT's is then CasADi's automatic one).
+    jac_g: ca.Function | None = None
 
 
 class Transcription(ABC):
@@ -946,6 +950,7 @@ class MultipleShootingJerk(Transcription):
         evs = evaluators(problem)
         offset, aux_at, limit_at = 0, n_main, n_ref
         row_bounds = {}
+        affine_rows = []  # track: (block, states, times) for the constraint Jacobian
         for block in used:
             where = _points(problem, block)
             s = ca.horzcat(*(pts[k][0] for k in where))
@@ -957,6 +962,7 @@ class MultipleShootingJerk(Transcription):
                 aux_at, limit_at = aux_at + block.aux * n_pts, limit_at + 1
             else:
                 g = evs[block.name].map(n_pts)(s, t)
+                affine_rows.append((block.name, s, t))
             lo = p[offset: offset + block.size]
             hi = p[n_rows + offset: n_rows + offset + block.size]
             row_bounds[block.name] = (lo, hi)
@@ -990,6 +996,8 @@ class MultipleShootingJerk(Transcription):
             n_main=n_main, aux=aux, extra=tuple(extra),
             curved=ca.vertcat(*curved) if curved else None,
         )
+        if problem.mode == "track" and len(affine_rows) == len(used) and not extra:
+            built.jac_g = _affine_jacobian(built, evs, affine_rows, w, p)
         built.build_time = time.perf_counter() - start
         return built
 
@@ -1225,6 +1233,69 @@ class MultipleShootingJerk(Transcription):
         return JointTrajectory(cubic)
 
 
+def _affine(expr: ca.MX, w: ca.MX, p: ca.MX) -> tuple[ca.DM, ca.DM, ca.DM] | None:
+    """(M_w, M_p, c) with ``expr`` = M_w w + M_p p + c (sparse constants), or None when
+    ``expr`` is not affine in ``w`` and ``p``."""
+    jac_w, jac_p = ca.jacobian(expr, w), ca.jacobian(expr, p)
+    wp = ca.vertcat(w, p)
+    if ca.depends_on(jac_w, wp) or ca.depends_on(jac_p, wp):
+        return None
+    out = ca.Function("affine", [w, p], [jac_w, jac_p, expr])(ca.DM.zeros(w.shape[0]),
+                                                              ca.DM.zeros(p.shape[0]))
+    return ca.sparsify(out[0]), ca.sparsify(out[1]), out[2]
+
+
+def _affine_jacobian(built: Built, evs: dict[str, ca.Function], rows: list[tuple],
+                     w: ca.MX, p: ca.MX) -> ca.Function | None:
+    """The constraint Jacobian of a ``track`` NLP, assembled by hand.
+
+    In ``track`` the interval length is a constant, so the states S at a block's check
+    points are affine in the variables and the parameters: vec(S) = M_w w + M_p p + c with
+    constant sparse M_w, M_p, c (read off the NLP's own expressions). A block's rows
+    g_k = r(S_k, t_k) then have the Jacobian blockdiag(dr/ds(S_k)) M_w: the block-diagonal
+    matrix is the mapped Jacobian of ``r`` with its nonzeros laid out block by block (the
+    same order, column-major), and one sparse product gives the block's rows. The other
+    rows (continuity, boundary and mode constraints) are affine: constant matrices too.
+    This graph has a few instructions where CasADi's automatic Jacobian of the whole NLP
+    has about a thousand (1.26 ms against 2.50 ms on the benchmark's problem), and its
+    sparsity is the exact structural one; a test checks it against the automatic
+    Jacobian. None when a part is not affine.
+    """
+    g_all = built.nlp["g"]
+    wp = ca.vertcat(w, p)
+    pieces, jacs, start, it = [], [], 0, iter(rows)
+    for name, size in built.segments:
+        if size == 0:
+            continue
+        if name in built.blocks:
+            block, s, t = next(it)
+            form = _affine(ca.vec(s), w, p)
+            if form is None or ca.depends_on(t, wp):
+                return None
+            m_w, m_p, c0 = form
+            s_lin = ca.reshape(ca.mtimes(m_w, w) + ca.mtimes(m_p, p) + c0, s.shape[0],
+                               s.shape[1])
+            t_num = ca.evalf(t)
+            n_pts = s.shape[1]
+            jac = evs[block].jacobian()
+            d_rows = jac.map(n_pts)(s_lin, t_num, ca.MX(jac.size1_in(2), n_pts))[0]
+            blocks = ca.diagcat(*([jac.sparsity_out(0)] * n_pts))
+            pieces.append(ca.vec(evs[block].map(n_pts)(s_lin, t_num)))
+            jacs.append(ca.mtimes(ca.sparsity_cast(d_rows, blocks), m_w))
+        else:
+            form = _affine(g_all[start: start + size], w, p)
+            if form is None:
+                return None
+            j_w, j_p, c0 = form
+            pieces.append(ca.mtimes(j_w, w) + ca.mtimes(j_p, p) + c0)
+            jacs.append(j_w)
+        start += size
+    if not pieces:
+        return None
+    return ca.Function("nlp_jac_g", [w, p], [ca.vertcat(*pieces), ca.vertcat(*jacs)],
+                       ["x", "p"], ["g", "jac_g_x"])
+
+
 def _spline_states(c: Any, h: Any, n_int: int) -> tuple[Any, Any]:
     """Nodes (x, dx, ddx stacked) and per-interval jerk of a uniform cubic B-spline.
 
@@ -1442,6 +1513,8 @@ def _solver(built: Built, problem: OcpProblem, warm: bool) -> tuple[ca.Function,
     opts: dict[str, Any] = {"expand": hess == "exact", "print_time": False, "ipopt": ipopt}
     if hess == "gauss-newton":
         opts["hess_lag"] = _objective_hessian(built)
+    if hess != "exact" and built.jac_g is not None:
+        opts["jac_g"] = built.jac_g
     solver = ca.nlpsol("ocp", "ipopt", built.nlp, opts)
     built.solvers[name] = solver
     return solver, time.perf_counter() - start
@@ -1458,7 +1531,11 @@ def _objective_hessian(built: Built) -> ca.Function:
     x, p, f, g = (built.nlp[k] for k in ("x", "p", "f", "g"))
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", g.shape[0])
-    hess = lam_f * ca.hessian(f, x)[0]
+    hess_f = ca.hessian(f, x)[0]
+    if not ca.depends_on(hess_f, ca.vertcat(x, p)):
+        # a quadratic objective (track): its Hessian is a constant, evaluated once
+        hess_f = ca.sparsify(ca.evalf(hess_f))
+    hess = lam_f * hess_f
     rows = _junction_rows_index(built)
     if rows.size:
         # the junctions' own rows with their curvature: their crossing fractions appear in

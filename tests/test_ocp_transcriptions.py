@@ -117,3 +117,34 @@ def test_time_optimal_with_every_limit_passes_the_dense_check(robot) -> None:
     plan = plan_exercise(ex, robot=robot)
     assert plan.duration < 4.0
     assert plan.verification.ok
+
+
+@pytest.mark.parametrize("transcription", ["bspline", "multiple_shooting_jerk"])
+def test_assembled_constraint_jacobian_matches_casadis(robot, peak, transcription) -> None:
+    import casadi as ca
+
+    # every block of track mode (screening off), the condition number dropped: all affine
+    ex = _exercise("track", {"force_max": 0.97 * peak, "condition_max": None},
+                   transcription=transcription, screening=False)
+    problem, _ = build_problem(ex, robot=robot)
+    tr = ocp.transcription_for(problem)
+    blocks = ocp.blocks_in_force(problem)
+    built, _ = ocp._built(problem, tr, blocks)
+    assert built.jac_g is not None
+    x, g = built.nlp["x"], built.nlp["g"]
+    auto = ca.Function("auto", [x, built.nlp["p"]], [g, ca.jacobian(g, x)])
+    p = tr.parameters(problem, blocks)
+    rng = np.random.default_rng(7)
+    w0 = tr.initial_guess(problem)
+    for _ in range(3):
+        w = w0 + 1e-3 * rng.standard_normal(w0.size)
+        g_a, j_a = (np.asarray(ca.DM(v).full()) for v in auto(w, p))
+        g_b, j_b = (np.asarray(ca.DM(v).full()) for v in built.jac_g(w, p))
+        np.testing.assert_allclose(g_b, g_a, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(j_b, j_a, rtol=1e-10, atol=1e-8 * np.abs(j_a).max())
+    # with the condition number (auxiliary variables) CasADi's own Jacobian is kept
+    with_cond, _ = build_problem(_exercise("track", {"condition_max": 30.0},
+                                           screening=False), robot=robot)
+    built_c, _ = ocp._built(with_cond, ocp.transcription_for(with_cond),
+                            ocp.blocks_in_force(with_cond))
+    assert built_c.jac_g is None
