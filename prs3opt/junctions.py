@@ -25,7 +25,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-__all__ = ["Junction", "junctions_of", "jumps", "crossing", "junction_rows", "JUMP_TOLERANCE"]
+__all__ = ["Junction", "junctions_of", "jumps", "crossing", "junction_rows", "pieces_of",
+           "piece_of", "piece_rows", "JUMP_TOLERANCE"]
 
 #: A jump of q'' or q''' larger than this, relative to 1 + the larger one-sided magnitude,
 #: counts as a jump.
@@ -66,6 +67,43 @@ def jumps(reference, joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         scale = 1.0 + np.maximum(np.abs(left[order]), np.abs(right[order])).max(axis=1)
         out.append(np.abs(right[order] - left[order]).max(axis=1) > JUMP_TOLERANCE * scale)
     return out[0], out[1]
+
+
+def pieces_of(reference) -> tuple[tuple[float, float], ...]:
+    """The reference's smooth pieces (sigma_start, sigma_end), s, in order (those longer
+    than a round-off)."""
+    from prs3opt.ocp import INSIDE
+
+    eps = INSIDE * reference.duration
+    return tuple((float(g.start), float(g.end)) for g in reference.segments()
+                 if g.end - g.start > eps)
+
+
+def piece_of(reference, sigma: np.ndarray) -> np.ndarray:
+    """The index of the piece (:func:`pieces_of`) each sigma (s) lies in."""
+    starts = np.array([a for a, _b in pieces_of(reference)])
+    return np.clip(np.searchsorted(starts, sigma, side="right") - 1, 0, starts.size - 1)
+
+
+_PIECES: OrderedDict[str, list] = OrderedDict()
+
+
+def piece_rows(problem) -> list[dict[str, ca.Function]]:
+    """Every block's rows Functions on each piece (:func:`pieces_of`), with the piece's own
+    derivatives up to its ends (cached by problem): exact next to a junction, where the
+    tables over the whole path smooth the jump over a few table steps."""
+    from prs3opt.ocp import _block_symbolic, hessian_mode
+
+    key = f"{hessian_mode(problem)}|{problem.key}"
+    if problem.key and key in _PIECES:
+        _PIECES.move_to_end(key)
+        return _PIECES[key]
+    out = [_block_symbolic(problem, window) for window in pieces_of(problem.reference)]
+    if problem.key:
+        _PIECES[key] = out
+        while len(_PIECES) > 8:
+            _PIECES.popitem(last=False)
+    return out
 
 
 def junctions_of(reference) -> tuple[Junction, ...]:

@@ -973,12 +973,15 @@ class MultipleShootingJerk(Transcription):
         # ---- check points added by refinement: where rows bulged, the junctions' crossings
         for entry in extra:
             if entry[0] == "point" and entry[1] in row_bounds:
-                _tag, name, i, f = entry
+                from prs3opt.junctions import piece_rows
+
+                _tag, name, i, f, piece = entry
                 st = ca.vertcat(*self._flow(x[:, i], v[:, i], a[:, i], jerk[:, i], f * h),
                                 jerk[:, i])
                 lo, hi = row_bounds[name]
-                opti.subject_to(opti.bounded(lo, evs[name](st, (i + f) * h), hi))
-                segments.append((f"point@{name}@{i}@{f!r}", lo.shape[0]))
+                rows = piece_rows(problem)[piece][name]
+                opti.subject_to(opti.bounded(lo, rows(st, (i + f) * h), hi))
+                segments.append((f"point@{name}@{i}@{f!r}@{piece}", lo.shape[0]))
         curved = []
         for entry in crossings:
             curved.append(self._junction(problem, opti, entry, w[aux_at], (x, v, a, jerk), h,
@@ -1064,9 +1067,9 @@ class MultipleShootingJerk(Transcription):
         points = [e for e in built.extra if e[0] == "point"]
         have = set(points)
         for name in built.blocks:
-            for i, f in self._bulges(problem, w, name):
-                if ("point", name, i, f) not in have:
-                    points.append(("point", name, i, f))
+            for i, f, piece in self._bulges(problem, w, name):
+                if ("point", name, i, f, piece) not in have:
+                    points.append(("point", name, i, f, piece))
                     have.add(points[-1])
         have = {e[1]: e[2] for e in built.extra if e[0] == "junction"}
         u_have = _aux_values(built, w)
@@ -1083,9 +1086,13 @@ class MultipleShootingJerk(Transcription):
         return tuple(points) + tuple(("junction", s, k) for s, k in sorted(new.items()))
 
     def _bulges(self, problem: OcpProblem, w: np.ndarray, name: str) -> list[tuple]:
-        """(interval, fraction) where a block's rows bulge past their bounds (path modes),
-        sampled at least :data:`REFINE_SAMPLES` times per interval and at most
-        :data:`REFINE_SPACING` apart (finer than the dense check's grid)."""
+        """(interval, fraction, piece) where a block's rows bulge past their bounds (path
+        modes), sampled at least :data:`REFINE_SAMPLES` times per interval and at most
+        :data:`REFINE_SPACING` apart (finer than the dense check's grid), each sample with
+        the rows of the reference's piece it lies in (:func:`prs3opt.junctions.piece_rows`:
+        exact up to the junctions); a check point keeps its piece's rows."""
+        from prs3opt.junctions import piece_of, piece_rows
+
         nodes, jerk, duration = self.unpack(problem, w)
         n_int = jerk.shape[1]
         h = duration / n_int
@@ -1095,8 +1102,15 @@ class MultipleShootingJerk(Transcription):
         s = np.stack([np.vstack([*self._flow(x, v, a, jerk, f * h), jerk]) for f in frac],
                      axis=2).reshape(4, -1)
         t = ((np.arange(n_int)[:, None] + frac[None, :]) * h).reshape(1, -1)
-        g = np.asarray(evaluators(problem)[name].map(s.shape[1])(s, t))
-        return bulges(problem, name, g, samples)
+        piece = piece_of(problem.reference, s[0])
+        rows = piece_rows(problem)
+        g = np.zeros((block_bounds(problem, name)[0].size, s.shape[1]))
+        for k in np.unique(piece):
+            at = piece == k
+            g[:, at] = np.asarray(rows[k][name].map(int(at.sum()))(s[:, at], t[:, at]))
+        piece = piece.reshape(n_int, samples + 1)
+        return [(i, f, int(piece[i, int(round(f * samples))]))
+                for i, f in bulges(problem, name, g, samples)]
 
     def margins(self, problem: OcpProblem, w: np.ndarray,  # noqa: D102
                 names: tuple[str, ...]) -> dict[str, float]:
