@@ -145,3 +145,22 @@ def test_refinement_leaves_far_blocks_out_without_changing_the_plan(robot) -> No
     assert screened.solution.screened["force"] > ocp.SCREEN_SOLUTION
     assert set(full.solution.blocks) == set(ocp.blocks_in_force(full.problem))
     assert screened.duration == pytest.approx(full.duration, rel=1e-6)
+
+
+def test_piece_rows_are_exact_next_to_a_junction(robot) -> None:
+    from prs3opt.junctions import piece_of, piece_rows, pieces_of
+
+    problem, _ = build_problem(_exercise({"type": "sequence", "parts": [UP, DOWN]}),
+                               robot=robot)
+    assert pieces_of(problem.reference) == ((0.0, 1.0), (1.0, 2.0))
+    sigma = np.array([0.2, 1.0 - 5e-4, 1.0 + 5e-4, 1.9])
+    np.testing.assert_array_equal(piece_of(problem.reference, sigma), [0, 0, 1, 1])
+    rows = piece_rows(problem)
+    sd, sdd, sddd = 1.3, 0.4, -2.0
+    for s, k in zip(sigma, piece_of(problem.reference, sigma), strict=True):
+        # within a table step of the junction, where a table over the whole path smooths
+        got = np.asarray(rows[k]["slider_jerk"](np.array([s, sd, sdd, sddd]), 0.0)).ravel()
+        q, q1, q2, q3 = problem.reference.evaluate(np.array([s]))
+        want = problem.robot.evaluate("derivatives", q, q1 * sd, q2 * sd**2 + q1 * sdd,
+                                      q3 * sd**3 + 3 * q2 * sd * sdd + q1 * sddd)[3][0]
+        np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6 * np.abs(want).max())
