@@ -14,7 +14,8 @@ from _common import output_folder
 
 from prs3opt.exercise import load_exercise
 from prs3opt.pipeline import prepare
-from prs3opt.report import exercise_report, write_exercise_report
+from prs3opt.outputs import write_exercise_report
+from prs3opt.report import exercise_report
 
 if __name__ == "__main__":
     out = output_folder("plan_exercise", __doc__)

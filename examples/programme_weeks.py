@@ -12,8 +12,10 @@ from __future__ import annotations
 
 from _common import output_folder
 
-from prs3opt.programme import load_programme, write_programme
-from prs3opt.session import plan_session, write_session_plan
+from prs3opt.outputs import write_programme, write_session_plan
+from prs3opt.programme import load_programme
+from prs3opt.report import session_report
+from prs3opt.session import plan_session
 
 if __name__ == "__main__":
     out = output_folder("programme_weeks", __doc__)
@@ -32,7 +34,7 @@ if __name__ == "__main__":
     last = sessions[-1]
     plan = plan_session(last.config, intervals=30)
     write_session_plan(plan, out / "last_session", pdf=False)
-    rep = plan.report()
+    rep = session_report(plan)
     reached = {r["direction"]: r["reached_deg"] for r in rep["clinical"]["directions"]}
     print(f"last session ({last.label}) planned: {plan.duration:.1f} s; reached"
           + ", ".join(f" {k} {v:.1f} deg" for k, v in reached.items()))

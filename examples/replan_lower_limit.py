@@ -17,7 +17,7 @@ from _common import output_folder
 
 from prs3opt.exercise import PlanningExercise
 from prs3opt.pipeline import prepare
-from prs3opt.report import write_exercise_report
+from prs3opt.outputs import write_exercise_report
 
 #: Plantarflexion to 0.3 rad (17 deg) in 1.2 s and back (minimum-jerk ramps), SI units.
 BRISK = PlanningExercise.model_validate({

@@ -10,14 +10,16 @@ from __future__ import annotations
 
 from _common import output_folder
 
-from prs3opt.session import load_session, plan_session, write_session_plan
+from prs3opt.outputs import write_session_plan
+from prs3opt.report import session_report
+from prs3opt.session import load_session, plan_session
 
 if __name__ == "__main__":
     out = output_folder("todays_session", __doc__)
     session = load_session("default")
     plan = plan_session(session)
     written = write_session_plan(plan, out)
-    report = plan.report()
+    report = session_report(plan)
     print(f"session {report['session']}: {plan.duration:.1f} s for patient"
           f" {report['patient']['name']}, planned in {plan.planning_time:.1f} s")
     for item in report["items"]:

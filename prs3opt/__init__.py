@@ -29,8 +29,9 @@ from prs3opt.exceptions import (  # noqa: E402
 from prs3opt.experiment import Experiment, load_experiment  # noqa: E402
 from prs3opt.load import Load  # noqa: E402
 from prs3opt.motion import Motion  # noqa: E402
-from prs3opt.pipeline import RobotPlan, prepare, write_robot_plan  # noqa: E402
-from prs3opt.plan import Plan, plan_exercise, write_plan  # noqa: E402
+from prs3opt.outputs import write_plan, write_robot_plan  # noqa: E402
+from prs3opt.pipeline import RobotPlan, prepare  # noqa: E402
+from prs3opt.plan import Plan, plan_exercise  # noqa: E402
 from prs3opt.robot import Robot, load_robot  # noqa: E402
 
 #: Load an exercise file with a motion: block, sampled and workspace-checked.

@@ -12,10 +12,16 @@ The same code path serves every scheduler, because each of them is an ``Executor
 * ``scheduler="local"``: a Dask ``LocalCluster`` (one thread per worker process);
 * ``scheduler="tcp://host:8786"``: an existing Dask cluster, ``dask.distributed.Client(address)``.
 
-For Dask the executor is ``client.get_executor()``. A job never raises: it plans in a
-temporary folder on the worker, and returns its status, its error in the user's words
-if it failed, and the bytes of its files, which the caller writes atomically. So workers need
-no shared file system, only the input files (and the configs they name) at the same paths.
+For Dask the executor is ``client.get_executor()``. A job never raises: it plans and renders
+its files in memory on the worker (its warnings captured, never printed), and returns its
+status, its error in the user's words if it failed, and the bytes of its files. So workers
+need no shared file system, only the input files (and the configs they name) at the same
+paths.
+
+The caller writes the whole batch as one output folder (:class:`prs3opt.io.FolderWriter`):
+each job's folder whole as the job ends, ``summary.csv`` and ``summary.json`` last, into a
+temporary sibling of ``out`` that replaces it at the end. An interrupted batch (SIGINT,
+SIGTERM) leaves ``out`` as it was, stops its workers and leaves no temporary folder.
 """
 
 from __future__ import annotations
@@ -28,7 +34,6 @@ import multiprocessing
 import os
 import socket
 import sys
-import tempfile
 import time
 import traceback
 from collections.abc import Iterator, Sequence
@@ -197,19 +202,21 @@ def run_job(job: BatchJob) -> dict[str, Any]:
                            "message": "", "duration_s": None, "planning_time_s": None,
                            "warnings": None, "worker": f"{socket.gethostname()}:{os.getpid()}"}
     files: dict[str, bytes] = {}
+    from prs3opt.diagnostics import capture
+
     try:
         if job.kind == "invalid":
             raise ConfigError(job.options["error"])
-        with tempfile.TemporaryDirectory(prefix="prs3opt-batch-") as tmp:
-            rep = _plan_into(job, Path(tmp))
-            files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir())
-                     if p.is_file()}
+        with capture() as diag:
+            rep, files = _plan_job(job, diag)
         rec.update(status="ok", duration_s=rep.get("duration"),
                    warnings=len(rep.get("warnings", [])), message="; ".join(
                        rep.get("warnings", []))[:2000])
     except Prs3Error as exc:
+        files = {}
         rec.update(error_type=type(exc).__name__, message=str(exc))
     except Exception as exc:  # noqa: BLE001 - a batch reports every failure and goes on
+        files = {}
         tb = traceback.format_exception_only(type(exc), exc)
         rec.update(error_type=f"internal:{type(exc).__name__}", message="".join(tb).strip())
     rec["planning_time_s"] = time.perf_counter() - t0
@@ -217,30 +224,30 @@ def run_job(job: BatchJob) -> dict[str, Any]:
     return rec
 
 
-def _plan_into(job: BatchJob, out: Path) -> dict[str, Any]:
+def _plan_job(job: BatchJob, diag: Any) -> tuple[dict[str, Any], dict[str, bytes]]:
+    """Plan one job and render its files: (report.json content, file name -> bytes)."""
     from prs3opt.config import resolve_config
+    from prs3opt.outputs import exercise_files, session_files
 
     patient = (str(resolve_config(job.patient, "patients")) if job.patient else None)
     if job.kind == "session":
-        from prs3opt.session import load_session, plan_session, write_session_plan
+        from prs3opt.session import load_session, plan_session
 
         cfg = job.session if job.session is not None else load_session(job.file)
         if patient:
             cfg = cfg.model_copy(update={"patient": patient})
         sp = plan_session(cfg, intervals=job.options.get("intervals"), progress=False)
-        write_session_plan(sp, out)
-        return json.loads((out / "report.json").read_text())
-    from prs3opt.exercise import load_exercise
-    from prs3opt.pipeline import prepare
-    from prs3opt.report import write_exercise_report
+        files = session_files(sp, diagnostics=diag)
+    else:
+        from prs3opt.exercise import load_exercise
+        from prs3opt.pipeline import prepare
 
-    ex = load_exercise(job.file)
-    if patient:
-        ex = ex.model_copy(update={"patient": patient})
-    opts = {k: v for k, v in job.options.items() if k in ("intervals", "mode")}
-    rp = prepare(ex, **opts)
-    write_exercise_report(rp, out)
-    return json.loads((out / "report.json").read_text())
+        ex = load_exercise(job.file)
+        if patient:
+            ex = ex.model_copy(update={"patient": patient})
+        opts = {k: v for k, v in job.options.items() if k in ("intervals", "mode")}
+        files = exercise_files(prepare(ex, **opts), diagnostics=diag)
+    return json.loads(files["report.json"]), files
 
 
 # ====================================================================== executors
@@ -263,8 +270,10 @@ def executor(workers: int | None = None, scheduler: str | None = None
         ex = ProcessPoolExecutor(max_workers=n, mp_context=ctx)
         try:
             yield ex, f"local process pool ({n} workers)", n
-        finally:
-            ex.shutdown(wait=True, cancel_futures=True)
+        except BaseException:
+            _stop_workers(ex)
+            raise
+        ex.shutdown(wait=True, cancel_futures=True)
         return
     try:
         from dask.distributed import Client, LocalCluster
@@ -290,6 +299,16 @@ def executor(workers: int | None = None, scheduler: str | None = None
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _stop_workers(ex: ProcessPoolExecutor) -> None:
+    """Stop a local pool at once (an interrupted batch): cancel what has not started and
+    end the worker processes, which write nothing."""
+    ex.shutdown(wait=False, cancel_futures=True)
+    for proc in multiprocessing.active_children():
+        proc.terminate()
+    for proc in multiprocessing.active_children():
+        proc.join(timeout=5)
 
 
 # ====================================================================== the batch
@@ -333,49 +352,52 @@ def plan_batch(targets: str | Path | Sequence[str | Path], out_dir: str | Path, 
     """
     from tqdm import tqdm
 
-    from prs3opt.io import atomic_path
+    from prs3opt.io import FolderWriter
 
     t0 = time.perf_counter()
     out = Path(out_dir)
     jobs = jobs_for(targets, patients=patients, intervals=intervals, mode=mode)
     records: dict[str, dict[str, Any]] = {}
-    with executor(workers, scheduler) as (ex, what, n):
-        futures = {ex.submit(run_job, job): job for job in jobs}
-        bar = tqdm(total=len(jobs), desc="batch", unit="plan", file=sys.stderr,
-                   disable=None if progress else True)
-        try:
-            for fut in as_completed(futures):
-                job = futures[fut]
-                try:
-                    rec = fut.result()
-                except Exception as exc:  # noqa: BLE001 - a lost worker fails one job only
-                    rec = {"name": job.name, "file": job.file, "kind": job.kind,
-                           "patient": job.patient, "status": "failed",
-                           "error_type": f"worker:{type(exc).__name__}", "message": str(exc),
-                           "duration_s": None, "planning_time_s": None, "warnings": None,
-                           "files": {}}
-                files = rec.pop("files", {})
-                rec["out"] = ""
-                if files:
-                    folder = out / job.name
-                    folder.mkdir(parents=True, exist_ok=True)
-                    for name in sorted(files, key=lambda f: f == "report.json"):
-                        with atomic_path(folder / name) as tmp:
-                            tmp.write_bytes(files[name])
-                    rec["out"] = str(folder)
-                records[job.name] = rec
-                bar.update(1)
-                bar.set_postfix_str(f"{job.name}: {rec['status']}")
-        finally:
-            bar.close()
-    ordered = [records[j.name] for j in jobs]
-    result = BatchResult(ordered, out, time.perf_counter() - t0, n, what)
-    _write_summary(result)
+    with FolderWriter(out, command="batch") as writer:
+        with executor(workers, scheduler) as (ex, what, n):
+            futures = {ex.submit(run_job, job): job for job in jobs}
+            bar = tqdm(total=len(jobs), desc="batch", unit="plan", file=sys.stderr,
+                       disable=None if progress else True)
+            try:
+                for fut in as_completed(futures):
+                    job = futures[fut]
+                    rec = _record(fut, job)
+                    files = rec.pop("files", {})
+                    rec["out"] = ""
+                    if files:
+                        writer.add_folder(job.name, files, command="batch")
+                        rec["out"] = str(out / job.name)
+                    records[job.name] = rec
+                    bar.update(1)
+                    bar.set_postfix_str(f"{job.name}: {rec['status']}")
+            finally:
+                bar.close()
+        ordered = [records[j.name] for j in jobs]
+        result = BatchResult(ordered, out, time.perf_counter() - t0, n, what)
+        for name, data in _summary_files(result).items():
+            writer.add(name, data)
     return result
 
 
-def _write_summary(result: BatchResult) -> None:
-    from prs3opt.io import write_text
+def _record(fut: Any, job: BatchJob) -> dict[str, Any]:
+    try:
+        return fut.result()
+    except Exception as exc:  # noqa: BLE001 - a lost worker fails one job only
+        return {"name": job.name, "file": job.file, "kind": job.kind,
+                "patient": job.patient, "status": "failed",
+                "error_type": f"worker:{type(exc).__name__}", "message": str(exc),
+                "duration_s": None, "planning_time_s": None, "warnings": None,
+                "files": {}}
+
+
+def _summary_files(result: BatchResult) -> dict[str, bytes]:
+    """summary.csv and summary.json of a batch."""
+    from prs3opt.io import json_text
 
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(SUMMARY_COLUMNS), extrasaction="ignore",
@@ -383,11 +405,10 @@ def _write_summary(result: BatchResult) -> None:
     w.writeheader()
     for r in result.records:
         w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in SUMMARY_COLUMNS})
-    write_text(result.out / "summary.csv", buf.getvalue())
     summary = {"jobs": len(result.records),
                "ok": sum(r["status"] == "ok" for r in result.records),
                "failed": len(result.failed), "wall_time_s": result.wall_time,
                "workers": result.workers, "scheduler": result.scheduler,
                "records": result.records}
-    write_text(result.out / "summary.json", json.dumps(summary, indent=2, default=str) + "\n")
-
+    return {"summary.csv": buf.getvalue().encode(),
+            "summary.json": json_text(summary).encode()}

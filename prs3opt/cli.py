@@ -1,8 +1,15 @@
 """The ``prs3opt`` command line.
 
-Exit status: 0 success; 2 invalid configuration (ConfigError); 3 motion or plan not
-feasible (WorkspaceError, KinematicsError, InfeasiblePlan, VerificationError);
-4 validation failed (model and prototype disagree); 1 any other error.
+Exit status: 0 success; 2 invalid configuration or output folder (ConfigError, OutputError,
+a file that cannot be read); 3 motion or plan not feasible (WorkspaceError, KinematicsError,
+InfeasiblePlan, VerificationError, SetpointError); 4 validation failed (model and prototype
+disagree) or a servo misses its target; 130 / 143 interrupted by SIGINT / SIGTERM; 1 an
+internal error only (``--debug`` shows its traceback).
+
+A refused command prints exactly one line on stderr; a successful one prints nothing there
+(the libraries' warnings are captured, :mod:`prs3opt.diagnostics`, written into report.json
+under ``warnings`` and printed on stdout). Every command checks its ``--out`` before any
+work and writes its files as one folder (:mod:`prs3opt.io`).
 """
 
 from __future__ import annotations
@@ -15,14 +22,17 @@ from pathlib import Path
 import numpy as np
 
 from prs3opt import __version__
+from prs3opt.diagnostics import capture
 from prs3opt.exceptions import (
     ConfigError,
     InfeasiblePlan,
     KinematicsError,
+    OutputError,
     Prs3Error,
     VerificationError,
     WorkspaceError,
 )
+from prs3opt.interrupts import Interrupted, handlers
 
 __all__ = ["main", "build_parser"]
 
@@ -34,15 +44,16 @@ def _out(args: argparse.Namespace) -> Path:
     return Path(args.out)
 
 
-def _write_table_and_figures(out: Path, name: str, header: list[str], table: np.ndarray,
-                             figs: dict) -> None:
-    """Write one CSV and its figures (each atomically) and say so."""
-    from prs3opt.io import save_figure, write_csv
+def _write_table_and_figures(args: argparse.Namespace, name: str, header: list[str],
+                             table: np.ndarray, figs: dict) -> dict[str, Path]:
+    """Write one CSV and its figures as the folder ``--out`` and say so."""
+    from prs3opt.io import csv_text, figure_png, write_folder
 
-    write_csv(out / name, header, table)
-    for fname, fig in figs.items():
-        save_figure(fig, out / fname, dpi=120)
-    print(f"wrote {out / name} ({table.shape[0]} samples) and {len(figs)} figures")
+    files = {name: csv_text(header, table).encode()}
+    files.update({fname: figure_png(fig, dpi=120) for fname, fig in figs.items()})
+    written = write_folder(_out(args), files, command=args.command)
+    print(f"wrote {written[name]} ({table.shape[0]} samples) and {len(figs)} figures")
+    return written
 
 
 def _slider_figures(e) -> dict:
@@ -66,7 +77,7 @@ def cmd_kinematics(args: argparse.Namespace) -> int:
     table = kinematics_table(e)
     figs = _slider_figures(e)
     figs["parasitic_motion.png"] = P.plot_parasitic(e.t, e.ik.x, e.ik.y, e.ik.gamma)
-    _write_table_and_figures(_out(args), "kinematics.csv", KINEMATICS_HEADER, table, figs)
+    _write_table_and_figures(args, "kinematics.csv", KINEMATICS_HEADER, table, figs)
     print(f"slider stroke used: {1e3 * e.sliders.H.min():.2f} .. {1e3 * e.sliders.H.max():.2f} mm;"
           f" peak |dH/dt| {1e3 * np.abs(e.sliders.dH).max():.2f} mm/s")
     return 0
@@ -84,7 +95,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     figs = _slider_figures(e)
     figs["slider_force.png"] = P.plot_forces(e.t, forces)
     figs["platform_pose.png"] = P.plot_pose(e.t, e.samples.q, e.ik.x, e.ik.y, e.ik.gamma)
-    _write_table_and_figures(_out(args), "trajectory.csv", TRAJECTORY_HEADER, table, figs)
+    _write_table_and_figures(args, "trajectory.csv", TRAJECTORY_HEADER, table, figs)
     print(f"driving force: {forces.min():.3f} .. {forces.max():.3f} N"
           f" (limits {min(lo):g} .. {max(hi):g} N)")
     return 0
@@ -92,7 +103,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_workspace(args: argparse.Namespace) -> int:
     """Reachable (alpha, beta) region at a height: workspace.csv, workspace.png."""
-    from prs3opt.io import save_figure, write_csv
     from prs3opt.plotting import plot_workspace
     from prs3opt.robot import load_robot
     from prs3opt.workspace import workspace_map
@@ -106,10 +116,8 @@ def cmd_workspace(args: argparse.Namespace) -> int:
     table = np.column_stack([aa.ravel(), bb.ravel(), w.ok.ravel().astype(float),
                              w.margin.ravel()])
     fig = plot_workspace(w.alpha, w.beta, w.ok, z=w.z, radius=w.radius)
-    out = _out(args)
-    write_csv(out / "workspace.csv", ["alpha", "beta", "reachable", "margin"], table)
-    save_figure(fig, out / "workspace.png", dpi=120)
-    print(f"wrote {out / 'workspace.csv'} and {out / 'workspace.png'}")
+    _write_table_and_figures(args, "workspace.csv", ["alpha", "beta", "reachable", "margin"],
+                             table, {"workspace.png": fig})
     print(f"largest tilt disc free of every limit and singularity at z = {w.z:g} m:"
           f" {w.radius:.6f} rad ({np.degrees(w.radius):.3f} deg), bounded by {w.binding}"
           f" in the direction {np.degrees(w.direction):.1f} deg from +alpha")
@@ -119,7 +127,6 @@ def cmd_workspace(args: argparse.Namespace) -> int:
 def cmd_validate(args: argparse.Namespace) -> int:
     """Model against the MuJoCo virtual prototype: validation.csv and validation.png."""
     from prs3opt.experiment import load_experiment
-    from prs3opt.io import save_figure, write_csv
     from prs3opt.plotting import plot_validation
     from prs3opt.prototype import Prototype
 
@@ -134,10 +141,9 @@ def cmd_validate(args: argparse.Namespace) -> int:
     rel = np.abs(diff).max() / scale
     header = ["t", "F1_model", "F2_model", "F3_model", "F1_prototype", "F2_prototype",
               "F3_prototype", "dF1", "dF2", "dF3"]
-    out = _out(args)
-    write_csv(out / "validation.csv", header, np.column_stack([s.t, model, ref, diff]))
-    save_figure(plot_validation(s.t, model, ref), out / "validation.png", dpi=120)
-    print(f"wrote {out / 'validation.csv'} and {out / 'validation.png'}")
+    _write_table_and_figures(args, "validation.csv", header,
+                             np.column_stack([s.t, model, ref, diff]),
+                             {"validation.png": plot_validation(s.t, model, ref)})
     if not args.no_drift:
         sim = proto.simulate(s.t, model, s.q[0], s.dq[0], wrench=e.load.wrench, ankle=ankle)
         drift = np.abs(sim.q - s.q).max(axis=0)
@@ -147,8 +153,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
     print(f"largest absolute difference {np.abs(diff).max():.3e} N;"
           f" largest relative difference {rel:.3e} (of the peak force {scale:.3f} N)")
     if not rel <= VALIDATION_TOLERANCE:
-        print(f"validation FAILED: relative difference {rel:.3e} > {VALIDATION_TOLERANCE:g}",
-              file=sys.stderr)
+        args.refusal = (f"validation FAILED: relative difference {rel:.3e} >"
+                        f" {VALIDATION_TOLERANCE:g}")
         return 4
     print(f"validation passed (<= {VALIDATION_TOLERANCE:g})")
     return 0
@@ -157,12 +163,19 @@ def cmd_validate(args: argparse.Namespace) -> int:
 def cmd_export_mjcf(args: argparse.Namespace) -> int:
     """Write the virtual prototype as an MJCF file for MuJoCo's viewer."""
     from prs3opt.config import load_patient_config, load_robot_config
-    from prs3opt.prototype import export_mjcf
+    from prs3opt.io import check_file_destination, write_file
+    from prs3opt.prototype import build_mjcf
 
     cfg = load_robot_config(args.robot)
     payload = None if args.patient is None else load_patient_config(args.patient).payload
-    path = export_mjcf(cfg, Path(args.out), payload)
-    print(f"wrote {path}")
+    text = build_mjcf(cfg, payload)
+    target = check_file_destination(args.out)
+    try:
+        write_file(target, text.encode("utf-8"))
+    except OSError as exc:
+        raise OutputError(f"output file {args.out}: cannot be written: {exc.strerror};"
+                          " it is unchanged") from exc
+    print(f"wrote {args.out}")
     return 0
 
 
@@ -175,7 +188,7 @@ def _plan_options(args: argparse.Namespace) -> dict:
     return opts
 
 
-def _print_plan_summary(rp, written: dict) -> None:
+def _print_plan_summary(args: argparse.Namespace, rp, written: dict) -> None:
     plan = rp.plan
     rep = rp.report()
     s = rep["solver_status"]
@@ -197,37 +210,44 @@ def _print_plan_summary(rp, written: dict) -> None:
     if rp.servo is not None:
         ok = "meets" if rp.servo.ok else "DOES NOT meet"
         print(f"servo: {ok} its target; see servo.json")
-    print(f"wrote {len(written)} files into {Path(next(iter(written.values()))).parent}")
+    print(f"wrote {len(written)} files into {_out(args)}")
+
+
+def _write_plan_command(args: argparse.Namespace, servo: bool) -> int:
+    from prs3opt.outputs import write_robot_plan
+    from prs3opt.pipeline import prepare
+
+    rp = prepare(args.exercise, servo=servo, **_plan_options(args))
+    written = write_robot_plan(rp, _out(args), diagnostics=args.diagnostics)
+    _print_plan_summary(args, rp, written)
+    if rp.servo is not None and not rp.servo.ok:
+        args.refusal = ("servo: the design does not meet its target or a drive saturates;"
+                        f" see {_out(args) / 'servo.json'}")
+        return 4
+    return 0
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
     """Plan an exercise within every limit: plan.csv, setpoints.csv, report.json, figures."""
-    from prs3opt.pipeline import prepare, write_robot_plan
-
-    rp = prepare(args.exercise, servo=args.servo, **_plan_options(args))
-    written = write_robot_plan(rp, _out(args))
-    _print_plan_summary(rp, written)
-    return 0
+    return _write_plan_command(args, servo=args.servo)
 
 
 def cmd_servo(args: argparse.Namespace) -> int:
     """Plan an exercise, design the slider servo and simulate the closed loop."""
-    from prs3opt.pipeline import prepare, write_robot_plan
-
-    rp = prepare(args.exercise, servo=True, **_plan_options(args))
-    written = write_robot_plan(rp, _out(args))
-    _print_plan_summary(rp, written)
-    return 0 if rp.servo.ok else 4
+    return _write_plan_command(args, servo=True)
 
 
 def cmd_session(args: argparse.Namespace) -> int:
     """Plan a therapy session into one verified plan: plan.csv, setpoints.csv, report.json,
     report.html, report.pdf and figures."""
-    from prs3opt.session import plan_session, write_session_plan
+    from prs3opt.outputs import write_session_plan
+    from prs3opt.report import session_report
+    from prs3opt.session import plan_session
 
     sp = plan_session(args.session, intervals=args.intervals, progress=not args.no_progress)
-    written = write_session_plan(sp, _out(args), pdf=not args.no_pdf)
-    rep = sp.report()
+    written = write_session_plan(sp, _out(args), pdf=not args.no_pdf,
+                                 diagnostics=args.diagnostics)
+    rep = session_report(sp)
     print(f"planned session {rep['session']} for {rep['patient']['name']}"
           f" ({rep['patient']['side']} foot): {len(rep['items'])} items,"
           f" {sum(len(i['plans']) for i in rep['items'])} repetitions planned,"
@@ -260,10 +280,13 @@ def cmd_batch(args: argparse.Namespace) -> int:
     print(f"batch: {ok} of {len(result.records)} plans succeeded in {result.wall_time:.1f} s"
           f" on {result.scheduler}")
     for r in result.failed:
-        print(f"  FAILED {r['name']} ({r['file']}): {r['error_type']}: {r['message']}",
-              file=sys.stderr)
+        print(f"  FAILED {r['name']} ({r['file']}): {r['error_type']}: {r['message']}")
     print(f"wrote {result.out / 'summary.csv'} and {result.out / 'summary.json'}")
-    return 0 if result.ok else 3
+    if not result.ok:
+        args.refusal = (f"batch: {len(result.failed)} of {len(result.records)} plans failed;"
+                        f" see {result.out / 'summary.csv'}")
+        return 3
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -339,30 +362,69 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _check_out(args: argparse.Namespace) -> None:
+    """Refuse an unusable ``--out`` before any work (OutputError)."""
+    from prs3opt.io import check_destination, check_file_destination
+
+    if getattr(args, "out", None) is None:
+        return
+    if args.command == "export-mjcf":
+        check_file_destination(args.out)
+    else:
+        check_destination(args.out)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _run(args: argparse.Namespace) -> tuple[int, str]:
+    """Run the command: (exit status, the one line for stderr or "")."""
+    args.refusal = ""
+    try:
+        with capture() as diag:
+            args.diagnostics = diag
+            _check_out(args)
+            code = int(args.func(args))
+        for message in diag.messages():
+            print(f"warning: {_one_line(message)}")
+        return code, (f"prs3opt: {_one_line(args.refusal)}" if code and args.refusal else "")
+    except Interrupted as exc:
+        return exc.exit_status, f"prs3opt: {exc}"
+    except KeyboardInterrupt:
+        return 130, "prs3opt: interrupted"
+    except ConfigError as exc:
+        return 2, f"prs3opt: configuration error: {_one_line(exc)}"
+    except (WorkspaceError, KinematicsError, InfeasiblePlan, VerificationError) as exc:
+        return 3, f"prs3opt: {type(exc).__name__}: {_one_line(exc)}"
+    except OSError as exc:
+        if args.debug:
+            raise
+        where = f"{exc.filename}: " if exc.filename else ""
+        return 2, f"prs3opt: {where}{exc.strerror or exc} (a file or folder it cannot use)"
+    except Prs3Error as exc:
+        if args.debug:
+            raise
+        return 1, f"prs3opt: error: {_one_line(exc)}"
+    except Exception as exc:  # noqa: BLE001 - last resort: one line unless --debug
+        if args.debug:
+            raise
+        return 1, (f"prs3opt: internal error: {type(exc).__name__}: {_one_line(exc)}"
+                   " (rerun with --debug)")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args))
-    except ConfigError as exc:
-        print(f"prs3opt: configuration error: {exc}", file=sys.stderr)
-        return 2
-    except (WorkspaceError, KinematicsError, InfeasiblePlan, VerificationError) as exc:
-        print(f"prs3opt: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return 3
-    except Prs3Error as exc:
-        print(f"prs3opt: error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("prs3opt: interrupted", file=sys.stderr)
-        return 130
-    except Exception as exc:  # noqa: BLE001 - last resort: one line unless --debug
-        if args.debug:
-            raise
-        print(f"prs3opt: internal error: {type(exc).__name__}: {exc} (rerun with --debug)",
-              file=sys.stderr)
-        return 1
+        with handlers():
+            code, line = _run(args)
+    except Interrupted as exc:  # a signal between the command's end and the handlers' reset
+        code, line = exc.exit_status, f"prs3opt: {exc}"
+    if line:
+        print(line, file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":

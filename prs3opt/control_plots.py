@@ -7,6 +7,7 @@ multi-panel figures; None creates a new figure) and returns the figure.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -17,8 +18,9 @@ import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from prs3opt.servo import ServoDesign, Tracking  # noqa: E402
-from prs3opt.smoothing import SafeStop, Setpoints  # noqa: E402
+if TYPE_CHECKING:
+    from prs3opt.servo import ServoDesign, Tracking
+    from prs3opt.smoothing import SafeStop, Setpoints
 
 __all__ = [
     "plot_setpoints",

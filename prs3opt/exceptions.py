@@ -9,6 +9,8 @@ __all__ = [
     "WorkspaceError",
     "InfeasiblePlan",
     "VerificationError",
+    "SetpointError",
+    "OutputError",
 ]
 
 
@@ -20,6 +22,15 @@ class ConfigError(Prs3Error, ValueError):
     """A configuration file or value is invalid.
 
     The message names the file, the key path, the offending value and what is allowed.
+    """
+
+
+class OutputError(ConfigError):
+    """An output folder or file cannot be written (it is a file, lies under a file, holds
+    files prs3opt did not write, or the disk refuses: full, read-only, no permission).
+
+    The destination is left as it was. The command line exits with status 2, as for any
+    other option it cannot use.
     """
 
 
@@ -81,3 +92,8 @@ class VerificationError(Prs3Error):
     def __init__(self, message: str, *, violations: list | None = None) -> None:
         super().__init__(message)
         self.violations = list(violations or [])
+
+
+class SetpointError(VerificationError):
+    """The setpoint stream of a verified plan could not be made (Ruckig failed, or the
+    stream did not reach the plan's final state); nothing is exported."""

@@ -57,6 +57,7 @@ from prs3opt import condition
 from prs3opt.config import Limits
 from prs3opt.exceptions import InfeasiblePlan
 from prs3opt.exercise import MODES, OcpOptions
+from prs3opt.interrupts import call_solver
 from prs3opt.load import Load
 from prs3opt.reference import Reference
 from prs3opt.robot import Robot
@@ -1637,7 +1638,7 @@ def _solve_once(problem: OcpProblem, built: Built, tr: Transcription, args: dict
     lbg, ubg = (np.asarray(b).ravel() for b in built.bounds(p))
     solver, solver_time = _solver(built, problem, warm)
     start = time.perf_counter()
-    res = solver(p=p, lbg=lbg, ubg=ubg, **args)
+    res = call_solver(solver, p=p, lbg=lbg, ubg=ubg, **args)
     wall = time.perf_counter() - start
     st = solver.stats()
     stats = {"return_status": st.get("return_status", ""), "iter_count": st.get("iter_count", -1),

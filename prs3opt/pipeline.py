@@ -1,22 +1,26 @@
-"""From an exercise to what the robot runs: plan, setpoints, safe stop, servo; written atomically.
+"""From a verified plan to what the robot runs: setpoints, safe stop and, optionally, the servo.
 
-This is the one path the ``plan``, ``servo`` and (later) ``session`` commands share:
-the plan is solved and verified densely (:mod:`prs3opt.plan`), turned into a Ruckig setpoint
-stream that is re-checked against every limit (:mod:`prs3opt.smoothing`), and optionally
-followed by a designed servo in closed-loop simulation (:mod:`prs3opt.servo`). Nothing is
-written until every step has succeeded.
+This is the one setpoint path of every command that exports setpoints (``plan``, ``servo``,
+``session``, ``batch``): a plan that passed the dense check (:mod:`prs3opt.plan`, or a whole
+session, :mod:`prs3opt.session`) is turned into a Ruckig setpoint stream that is re-checked
+against every limit (:mod:`prs3opt.smoothing`), with its worst-case safe stop, and optionally
+followed by a designed servo in closed-loop simulation (:mod:`prs3opt.servo`). Nothing here
+writes: the files are rendered and written by :mod:`prs3opt.outputs`.
+
+The data path runs one way: plan -> verify -> setpoints and safe stop -> [servo] -> report
+data -> the writer.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from prs3opt.io import write_csv
-from prs3opt.plan import Plan, plan_exercise, write_plan
+from prs3opt.exceptions import Prs3Error, SetpointError
+from prs3opt.interrupts import checkpoint
+from prs3opt.plan import Plan, plan_exercise
 from prs3opt.smoothing import (
     SafeStopEnvelope,
     Setpoints,
@@ -24,7 +28,8 @@ from prs3opt.smoothing import (
     smooth_setpoints,
 )
 
-__all__ = ["RobotPlan", "prepare", "setpoints_for", "stream_limits", "write_robot_plan"]
+__all__ = ["DROPPED_LIMIT_HEADROOM", "RobotPlan", "prepare", "setpoints_for", "stream_for",
+           "stream_limits"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,36 +51,57 @@ class RobotPlan:
         return rep
 
 
-def setpoints_for(plan: Plan) -> tuple[Setpoints, SafeStopEnvelope]:
-    """The Ruckig setpoint stream of a plan, re-checked, and its worst-case safe stop.
-
-    Raises
-    ------
-    VerificationError
-        When the stream violates a limit (it is then never exported).
-    """
-    d, p = plan.dense, plan.problem
-    limits = stream_limits(plan)
-    sp = smooth_setpoints(
-        p.robot, d.t, d.H, d.dH, d.ddH, load=p.load, limits=limits, seed=d.q[0],
-        angle_bounds=p.rom,
-    )
-    return sp, safe_stop_envelope(sp, limits=limits)
-
-
 #: Head-room over the plan's own peak for a slider limit the exercise dropped.
 DROPPED_LIMIT_HEADROOM = 1.25
 
 
-def stream_limits(plan: Plan):
-    """The limits for the setpoint stream: the plan's, with every dropped slider velocity,
-    acceleration or jerk limit (``null`` in the exercise) replaced by 1.25 times the plan's
-    own peak, because Ruckig needs finite limits; the stream is re-checked against these."""
-    lim, d = plan.problem.limits, plan.dense
-    peaks = {"slider_velocity": d.dH, "slider_acceleration": d.ddH, "slider_jerk": d.dddH}
+def stream_limits(limits: Any, dense: Any) -> Any:
+    """The limits for the setpoint stream: ``limits`` with every dropped slider velocity,
+    acceleration or jerk limit (``null`` in the exercise) replaced by 1.25 times the dense
+    plan's own peak, because Ruckig needs finite limits; the stream is re-checked against
+    these."""
+    peaks = {"slider_velocity": dense.dH, "slider_acceleration": dense.ddH,
+             "slider_jerk": dense.dddH}
     fill = {k: DROPPED_LIMIT_HEADROOM * float(np.abs(v).max()) + 1e-9
-            for k, v in peaks.items() if getattr(lim, k) is None}
-    return lim.merged(fill) if fill else lim
+            for k, v in peaks.items() if getattr(limits, k) is None}
+    return limits.merged(fill) if fill else limits
+
+
+def stream_for(problem: Any, dense: Any) -> tuple[Setpoints, SafeStopEnvelope]:
+    """The Ruckig setpoint stream of a densely verified trajectory, re-checked against the
+    limits, and its worst-case safe stop.
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        The robot, limits, range of motion and load the trajectory was verified against.
+    dense : DenseTrajectory
+        The verified dense samples (t s, H m, dH m/s, ddH m/s^2, q).
+
+    Raises
+    ------
+    SetpointError
+        When Ruckig cannot make the stream or its safe stop.
+    VerificationError
+        When the stream violates a limit (it is then never exported).
+    """
+    limits = stream_limits(problem.limits, dense)
+    try:
+        sp = smooth_setpoints(problem.robot, dense.t, dense.H, dense.dH, dense.ddH,
+                              load=problem.load, limits=limits, seed=dense.q[0],
+                              angle_bounds=problem.rom)
+        stop = safe_stop_envelope(sp, limits=limits)
+    except Prs3Error as exc:
+        if type(exc) is not Prs3Error:
+            raise
+        reason = str(exc).strip().rstrip(":") or "Ruckig failed"
+        raise SetpointError(f"the setpoint stream could not be made: {reason}") from exc
+    return sp, stop
+
+
+def setpoints_for(plan: Plan) -> tuple[Setpoints, SafeStopEnvelope]:
+    """The setpoint stream and safe stop of a plan (:func:`stream_for`)."""
+    return stream_for(plan.problem, plan.dense)
 
 
 def prepare(source: Any, *, servo: bool = False, **plan_options: Any) -> RobotPlan:
@@ -95,34 +121,14 @@ def prepare(source: Any, *, servo: bool = False, **plan_options: Any) -> RobotPl
     ConfigError, InfeasiblePlan, VerificationError
         Before anything is written.
     """
+    checkpoint("plan")
     plan = plan_exercise(source, **plan_options)
+    checkpoint("setpoints")
     sp, stop = setpoints_for(plan)
     study = None
     if servo:
         from prs3opt.servo import servo_study
 
         study = servo_study(plan.problem.robot, sp, plan.problem.load)
+    checkpoint("planned")
     return RobotPlan(plan, sp, stop, study)
-
-
-def write_robot_plan(rp: RobotPlan, out_dir: str | Path, *, figures: bool = True
-                     ) -> dict[str, Path]:
-    """Write plan.csv, setpoints.csv, report.json, the figures and the servo files.
-
-    Everything that can fail is rendered before the first file is written; every file is
-    written atomically (temporary file and rename), report.json last, so a folder with a
-    report.json holds a complete plan.
-    """
-    from prs3opt.io import json_text, write_text
-
-    out = Path(out_dir)
-    report = json_text(rp.report())
-    header, table = rp.setpoints.to_table()
-    written = write_plan(rp.plan, out, figures=figures)
-    written["setpoints.csv"] = write_csv(out / "setpoints.csv", header, table)
-    if rp.servo is not None:
-        from prs3opt.servo import write_servo
-
-        written.update(write_servo(rp.servo, out))
-    written["report.json"] = write_text(out / "report.json", report)
-    return written

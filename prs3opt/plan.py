@@ -1,15 +1,13 @@
 """Plan an exercise: load it, diagnose it, solve the OCP, verify it densely, export it.
 
-``plan_exercise`` raises before anything is written (InfeasiblePlan, VerificationError,
-ConfigError); ``write_plan`` renders every file in memory first and then moves each into
-place with ``os.replace``, so a failure never leaves a partial plan behind.
+``plan_exercise`` writes nothing and raises before anything could be written
+(InfeasiblePlan, VerificationError, ConfigError); the files of a plan are rendered and
+written as a whole folder by :mod:`prs3opt.outputs` (``write_plan``).
 """
 
 from __future__ import annotations
 
 import io
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,13 +16,12 @@ import numpy as np
 
 from prs3opt.config import load_patient_config
 from prs3opt.exercise import PlanningExercise, load_exercise
-from prs3opt.io import json_text
 from prs3opt.load import Load
 from prs3opt.ocp import OcpProblem, OcpSolution, check_feasibility, solve_ocp
 from prs3opt.robot import Robot, load_robot
 from prs3opt.verify import Verification, verify
 
-__all__ = ["Plan", "CSV_COLUMNS", "plan_exercise", "write_plan", "build_problem"]
+__all__ = ["Plan", "CSV_COLUMNS", "dense_csv", "plan_exercise", "build_problem"]
 
 #: The columns of plan.csv, in order (the first 25 are fixed by the issue).
 CSV_COLUMNS = (
@@ -114,16 +111,20 @@ class Plan:
         }
 
     def csv_text(self) -> str:
-        """plan.csv as text (header then one row per dense sample)."""
-        d = self.dense
-        cols = [d.t[:, None], d.q, d.dq, d.ddq, d.x[:, None], d.y[:, None], d.gamma[:, None],
-                d.H, d.dH, d.ddH, d.F, d.dddH, np.linalg.norm(d.omega, axis=1)[:, None],
-                d.q_ref, d.progress[:, None]]
-        table = np.hstack(cols)
-        buf = io.StringIO()
-        np.savetxt(buf, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="",
-                   fmt="%.10g")
-        return buf.getvalue()
+        """plan.csv as text (header then one row per dense sample, :func:`dense_csv`)."""
+        return dense_csv(self.dense)
+
+
+def dense_csv(d: Any) -> str:
+    """plan.csv of dense samples: the columns of :data:`CSV_COLUMNS`, one row per sample."""
+    cols = [d.t[:, None], d.q, d.dq, d.ddq, d.x[:, None], d.y[:, None], d.gamma[:, None],
+            d.H, d.dH, d.ddH, d.F, d.dddH, np.linalg.norm(d.omega, axis=1)[:, None],
+            d.q_ref, d.progress[:, None]]
+    table = np.hstack(cols)
+    buf = io.StringIO()
+    np.savetxt(buf, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="",
+               fmt="%.10g")
+    return buf.getvalue()
 
 
 def _finite(v: float) -> float | None:
@@ -231,49 +232,3 @@ def plan_exercise(source: str | Path | PlanningExercise, *, mode: str | None = N
     solution = solve_ocp(problem, warm_start=previous)
     verification = verify(problem, solution.trajectory, rate)
     return Plan(ex, problem, solution, verification)
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def write_plan(plan: Plan, out_dir: str | Path, *, figures: bool = True) -> dict[str, Path]:
-    """Write plan.csv, report.json and the figures (PNG) of a plan into ``out_dir``.
-
-    Every file is rendered in memory first, then written to a temporary file in
-    ``out_dir`` and moved into place with ``os.replace``: on any failure no file of the
-    plan is left half written.
-
-    Returns
-    -------
-    dict of str to Path
-        The files written, by name.
-    """
-    out = Path(out_dir)
-    contents: dict[str, bytes] = {
-        "plan.csv": plan.csv_text().encode(),
-        "report.json": json_text(plan.report()).encode(),
-    }
-    if figures:
-        from prs3opt.plan_plots import plan_figures
-
-        for name, fig in plan_figures(plan).items():
-            buf = io.BytesIO()
-            fig.savefig(buf, format="png", dpi=110)
-            import matplotlib.pyplot as plt
-
-            plt.close(fig)
-            contents[f"{name}.png"] = buf.getvalue()
-    out.mkdir(parents=True, exist_ok=True)
-    written = {}
-    for name, data in contents.items():
-        _atomic_write(out / name, data)
-        written[name] = out / name
-    return written

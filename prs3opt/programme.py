@@ -49,7 +49,6 @@ __all__ = [
     "working_limits",
     "plan_programme",
     "programme_figure",
-    "write_programme",
 ]
 
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -296,33 +295,3 @@ def programme_figure(programme: Programme, ax=None):
                  " (dotted: working limits)")
     ax.legend(fontsize=6, ncol=2)
     return fig
-
-
-def write_programme(programme: Programme, out_dir: str | Path) -> dict[str, Path]:
-    """Write programme.csv (ranges per session), programme.json and programme.png."""
-    import json
-
-    from prs3opt.io import save_figure, write_text
-
-    out = Path(out_dir)
-    rows = programme.table()
-    head = ["session", "week", "number", "item", "name", "direction", "range_deg",
-            "working_limit_deg", "speed_deg_s", "clipped"]
-    lines = [",".join(head)] + [",".join(
-        (f"{r[h]:.6g}" if isinstance(r[h], float) else str(r[h])) for h in head) for r in rows]
-    written = {"programme.csv": write_text(out / "programme.csv", "\n".join(lines) + "\n")}
-    sessions = programme.sessions()
-    summary = {"programme": programme.config.name, "source": programme.config.source,
-               "patient": programme.patient.name, "sessions": len(sessions),
-               "notes": [n for s in sessions for n in s.clipped], "rows": rows}
-    written["programme.json"] = write_text(
-        out / "programme.json", json.dumps(summary, indent=2, default=_json) + "\n")
-    written["programme.png"] = save_figure(programme_figure(programme), out / "programme.png",
-                                           dpi=110)
-    return written
-
-
-def _json(o: Any) -> Any:
-    if hasattr(o, "item"):
-        return o.item()
-    raise TypeError(type(o).__name__)

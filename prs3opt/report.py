@@ -14,6 +14,9 @@ HTML, the PDF and report.json never disagree:
 * the figures, as base64 PNG images inside the HTML file.
 
 The PDF (matplotlib's PdfPages) has a summary page and the same figures.
+
+This module renders: it plans nothing and writes nothing. :mod:`prs3opt.outputs` puts a
+command's rendered files together and hands them to the one writer (:mod:`prs3opt.io`).
 """
 
 from __future__ import annotations
@@ -22,8 +25,6 @@ import base64
 import datetime as _dt
 import html
 import io
-import json
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -43,7 +44,7 @@ __all__ = [
     "render_pdf",
     "render_outputs",
     "exercise_report",
-    "write_exercise_report",
+    "session_report",
 ]
 
 #: A limit whose margin is below this fraction of its bound is reported as close.
@@ -479,21 +480,16 @@ def exercise_report(rp: Any, *, notes: list[str] | None = None) -> dict[str, Any
     return rep
 
 
-def write_exercise_report(rp: Any, out_dir: str | Path, *, pdf: bool = True,
-                          notes: list[str] | None = None) -> dict[str, Path]:
-    """Write a planned exercise (RobotPlan) with its report: plan.csv, setpoints.csv, the
-    figures, report.html, report.pdf and report.json (with the clinical summary, last)."""
-    from prs3opt.io import atomic_path, write_text
-    from prs3opt.pipeline import write_robot_plan
-
-    rep = exercise_report(rp, notes=notes)
-    files = render_outputs(rp.plan, rep, pdf=pdf)
-    out = Path(out_dir)
-    written = write_robot_plan(rp, out, figures=False)
-    for name, data in files.items():
-        with atomic_path(out / name) as tmp:
-            tmp.write_bytes(data)
-        written[name] = out / name
-    written["report.json"] = write_text(
-        out / "report.json", json.dumps(rep, indent=2, allow_nan=False) + "\n")
-    return written
+# ====================================================================== a session
+def session_report(sp: Any) -> dict[str, Any]:
+    """report.json of a planned session (a :class:`~prs3opt.session.SessionPlan`): its
+    summary with the force and clinical summaries and the warnings in plain language."""
+    rep: dict[str, Any] = {}
+    for key, value in sp.summary().items():
+        rep[key] = value
+        if key == "joins":
+            rep["sliders"] = slider_summary(sp.dense, sp.problem.limits)
+        elif key == "limits":
+            rep["clinical"] = clinical_summary(sp.dense.q, sp.patient)
+    rep["warnings"] = plain_warnings(rep)
+    return rep

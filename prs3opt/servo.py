@@ -33,7 +33,6 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -42,7 +41,6 @@ import numpy as np
 
 from prs3opt.dynamics import LOAD_FIELDS
 from prs3opt.exceptions import ConfigError
-from prs3opt.io import write_json
 from prs3opt.load import Load, ankle_moment
 from prs3opt.robot import Robot
 from prs3opt.smoothing import Setpoints
@@ -65,7 +63,6 @@ __all__ = [
     "drive_dynamics",
     "simulate_servo",
     "servo_study",
-    "write_servo",
 ]
 
 #: Range of natural frequencies (rad/s) the design searches, and its relative tolerance.
@@ -692,27 +689,3 @@ def servo_study(robot: Robot, setpoints: Setpoints, load: Load | None = None, *,
     tracking = simulate_servo(robot, setpoints, design, load=load)
     t2 = time.perf_counter()
     return ServoReport(plant, design, tracking, {"design": t1 - t0, "simulation": t2 - t1})
-
-
-def write_servo(report: ServoReport, out_dir: str | Path) -> dict[str, Path]:
-    """Write servo.json and the figures (step, Bode, tracking, thrust) atomically.
-
-    Returns
-    -------
-    dict of str to Path
-        The files written: ``json``, ``step``, ``bode``, ``tracking``, ``thrust``.
-    """
-    from prs3opt import control_plots as cp
-    from prs3opt.io import save_figure
-
-    out = Path(out_dir)
-    files = {"json": write_json(out / "servo.json", report.to_dict())}
-    figures = {
-        "step": cp.plot_step_responses(report.design),
-        "bode": cp.plot_bode(report.design),
-        "tracking": cp.plot_tracking(report.tracking),
-        "thrust": cp.plot_thrust(report.tracking),
-    }
-    for name, fig in figures.items():
-        files[name] = save_figure(fig, out / f"servo_{name}.png", dpi=120)
-    return files

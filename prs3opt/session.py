@@ -26,9 +26,11 @@ common pose, and is verified densely on its own); identical repetitions reuse th
 when the patient's load does not depend on time. The repetitions and the rests between them
 are joined at rest into one trajectory, which is verified *as a whole* on a dense grid
 against the session's limits with :func:`prs3opt.verify.verify` (the same checks as every
-plan), and turned into one Ruckig setpoint stream with its safe-stop envelope.
-:func:`write_session_plan` writes plan.csv, setpoints.csv, report.json, the figures,
-report.html and report.pdf, atomically and only after every check has passed.
+plan), and turned into one Ruckig setpoint stream with its safe-stop envelope by the same
+function as an exercise's (:func:`prs3opt.pipeline.stream_for`). The report data is made by
+:func:`prs3opt.report.session_report`; :func:`prs3opt.outputs.write_session_plan` writes
+plan.csv, setpoints.csv, report.json, the figures, report.html and report.pdf as one folder,
+only after every check has passed.
 """
 
 from __future__ import annotations
@@ -62,7 +64,8 @@ from prs3opt.exercise import (
 )
 from prs3opt.load import Load
 from prs3opt.ocp import OcpProblem, time_invariant_load
-from prs3opt.plan import CSV_COLUMNS, Plan, plan_exercise
+from prs3opt.pipeline import stream_for
+from prs3opt.plan import Plan, plan_exercise
 from prs3opt.reference import Reference
 from prs3opt.robot import Robot, load_robot
 from prs3opt.units import SUFFIXES, platform_angles, to_deg, to_si
@@ -81,7 +84,6 @@ __all__ = [
     "movement_reference",
     "scale_reference",
     "plan_session",
-    "write_session_plan",
 ]
 
 #: The movements a session item can name (anatomical terms).
@@ -586,10 +588,10 @@ class SessionPlan:
         """Every join between two segments: time, position gap and rest residuals."""
         return _joins(self.segments)
 
-    def report(self) -> dict[str, Any]:
-        """The content of report.json (also what report.html shows)."""
-        from prs3opt.report import clinical_summary, plain_warnings, slider_summary
-
+    def summary(self) -> dict[str, Any]:
+        """The session's own part of report.json: items, joins, timings, margins, limits,
+        setpoints and safe stop (:func:`prs3opt.report.session_report` adds the force and
+        clinical summaries and the warnings)."""
         d = self.dense
         items = []
         for k, item in enumerate(self.session.items):
@@ -621,30 +623,13 @@ class SessionPlan:
             "dense_rate": float((d.t.size - 1) / max(d.t[-1], 1e-12)),
             "items": items,
             "joins": self.joins(),
-            "sliders": slider_summary(d, self.problem.limits),
             "margins": {k: m.to_dict() for k, m in self.verification.margins.items()},
             "limits": self.problem.limits.model_dump(),
-            "clinical": clinical_summary(d.q, self.patient),
             "notes": list(self.session.notes),
             "setpoints": self.setpoints.summary(),
             "safe_stop": self.safe_stop.to_dict(),
         }
-        rep["warnings"] = plain_warnings(rep)
         return rep
-
-    def csv_text(self) -> str:
-        """plan.csv of the whole session (the columns of :data:`prs3opt.plan.CSV_COLUMNS`)."""
-        import io
-
-        d = self.dense
-        table = np.hstack([d.t[:, None], d.q, d.dq, d.ddq, d.x[:, None], d.y[:, None],
-                           d.gamma[:, None], d.H, d.dH, d.ddH, d.F, d.dddH,
-                           np.linalg.norm(d.omega, axis=1)[:, None], d.q_ref,
-                           d.progress[:, None]])
-        buf = io.StringIO()
-        np.savetxt(buf, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="",
-                   fmt="%.10g")
-        return buf.getvalue()
 
 
 def _segment_trajectory(seg: Segment) -> Any:
@@ -766,7 +751,6 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
     from tqdm import tqdm
 
     from prs3opt.exceptions import InfeasiblePlan
-    from prs3opt.smoothing import safe_stop_envelope, smooth_setpoints
 
     t_start = time.perf_counter()
     session = source if isinstance(source, SessionConfig) else load_session(source)
@@ -886,10 +870,7 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
     t_verify = time.perf_counter() - t1
 
     t2 = time.perf_counter()
-    d = verification.dense
-    sp = smooth_setpoints(robot, d.t, d.H, d.dH, d.ddH, load=load, limits=limits, seed=d.q[0],
-                          angle_bounds=problem.rom)
-    stop = safe_stop_envelope(sp, limits=limits)
+    sp, stop = stream_for(problem, verification.dense)
     t_smooth = time.perf_counter() - t2
     return SessionPlan(session, patient, segs,
                        tuple(RepetitionPlan(k, s, p) for (k, s), p in planned.items()),
@@ -907,44 +888,3 @@ def _check_joins(segments: tuple[Segment, ...], session: SessionConfig) -> None:
                 f" t = {j['time']:.4g} s (position gap {j['position_gap']:.3g}, velocity"
                 f" {j['velocity']:.3g}, acceleration {j['acceleration']:.3g}; tolerance"
                 f" {JOIN_TOLERANCE:g})", violations=[{"limit": "join_at_rest", **j}])
-
-
-# ====================================================================== writing
-def write_session_plan(sp: SessionPlan, out_dir: str | Path, *, figures: bool = True,
-                       pdf: bool = True) -> dict[str, Path]:
-    """Write plan.csv, setpoints.csv, the figures, report.html, report.pdf and report.json.
-
-    Every file is rendered in memory first and written atomically; report.json comes last,
-    so a folder with a report.json holds a complete session.
-    """
-    from prs3opt.io import write_text
-    from prs3opt.report import render_outputs
-    from prs3opt.smoothing import write_setpoints
-
-    out = Path(out_dir)
-    rep = sp.report()
-    files = render_outputs(sp, rep, figures=figures, pdf=pdf)
-    out.mkdir(parents=True, exist_ok=True)
-    written: dict[str, Path] = {}
-    written["plan.csv"] = write_text(out / "plan.csv", sp.csv_text())
-    written["setpoints.csv"] = write_setpoints(sp.setpoints, out / "setpoints.csv")
-    from prs3opt.io import atomic_path
-
-    for name, data in files.items():
-        with atomic_path(out / name) as tmp:
-            tmp.write_bytes(data)
-        written[name] = out / name
-    import json
-
-    written["report.json"] = write_text(
-        out / "report.json", json.dumps(rep, indent=2, allow_nan=False, default=_json) + "\n")
-    return written
-
-
-def _json(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-

@@ -16,7 +16,8 @@ import pytest
 from prs3opt.exceptions import InfeasiblePlan
 from prs3opt.exercise import PlanningExercise
 from prs3opt.ocp import PiecewiseCubic
-from prs3opt.plan import CSV_COLUMNS, plan_exercise, write_plan
+from prs3opt.outputs import write_plan
+from prs3opt.plan import CSV_COLUMNS, plan_exercise
 from prs3opt.reference import CircumductionReference, RampReference, SineReference
 from prs3opt.robot import load_robot
 from prs3opt.topp import topp

@@ -13,7 +13,9 @@ import pytest
 import yaml
 
 from prs3opt.exceptions import ConfigError
-from prs3opt.programme import load_programme, programme_from_dict, write_programme
+from prs3opt.outputs import write_programme
+from prs3opt.programme import load_programme, programme_from_dict
+from prs3opt.report import session_report
 from prs3opt.session import plan_session
 
 # default patient: dorsiflexion 20, plantarflexion 50, inversion 35, eversion 15 deg; x 0.8
@@ -107,7 +109,7 @@ def test_last_session_plans_within_the_limits_and_reports_the_clipping(programme
     assert math.degrees(-q[:, 1].min()) == pytest.approx(11.5, abs=ROUND)
     assert np.degrees(q[:, 2]).min() >= -WORKING["dorsiflexion"] - ROUND
     assert np.degrees(q[:, 1]).min() >= -WORKING["eversion"] - ROUND
-    rep = sp.report()
+    rep = session_report(sp)
     assert any("clipped to 11.5 deg" in w for w in rep["warnings"])
     written = write_programme(programme, tmp_path / "prog")
     assert (tmp_path / "prog" / "programme.png").stat().st_size > 1000

@@ -9,12 +9,12 @@ import re
 import pytest
 
 from prs3opt.exercise import PlanningExercise
+from prs3opt.outputs import write_exercise_report
 from prs3opt.pipeline import prepare
 from prs3opt.report import (
     exercise_report,
     plain_warnings,
     render_html,
-    write_exercise_report,
 )
 
 QUICK = PlanningExercise.model_validate({

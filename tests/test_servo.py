@@ -26,8 +26,8 @@ from prs3opt.servo import (
     plant_model,
     servo_study,
     simulate_servo,
-    write_servo,
 )
+from prs3opt.outputs import write_servo
 from prs3opt.smoothing import smooth_setpoints
 
 DT = 1e-3
@@ -171,9 +171,9 @@ def test_saturation_is_reported(robot, setpoints, load, tmp_path):
     assert not report.ok
     assert np.abs(report.tracking.thrust).max() <= 0.95 * peak + 1e-9
     files = write_servo(report, tmp_path)
-    data = json.loads(files["json"].read_text())
+    data = json.loads(files["servo.json"].read_text())
     assert data["tracking"]["saturated"] is True
     assert data["tracking"]["saturated_cycles"] == report.tracking.saturated_cycles
     assert data["design"]["meets_target"] is True
     for key in ("step", "bode", "tracking", "thrust"):
-        assert files[key].stat().st_size > 1000
+        assert files[f"servo_{key}.png"].stat().st_size > 1000

@@ -20,8 +20,8 @@ from prs3opt.session import (
     plan_session,
     scale_reference,
     session_from_dict,
-    write_session_plan,
 )
+from prs3opt.outputs import write_session_plan
 from prs3opt.units import to_si
 
 QUICK = {"name": "quick", "robot": "paper", "mode": "shaped",

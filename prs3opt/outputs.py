@@ -1,0 +1,220 @@
+"""What each command writes: its files rendered in memory, then written as one folder.
+
+The data path runs one way::
+
+    plan -> verify -> setpoints and safe stop -> [servo] -> report data -> the writer
+    (plan, verify)    (pipeline)                 (servo)    (report)       (io)
+
+Each ``*_files`` function renders a result's files (file name -> bytes) without writing;
+each ``write_*`` function hands them to :func:`prs3opt.io.write_folder`, which replaces the
+destination folder as a whole, ``report.json`` last. The ``diagnostics`` of a command
+(:func:`prs3opt.diagnostics.capture`) are added to report.json under ``warnings`` when it is
+rendered, after every figure, so that what Matplotlib said while drawing is in it too.
+
+Matplotlib is imported only here, where figures are drawn, and in the plotting modules.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from prs3opt.diagnostics import Diagnostics
+from prs3opt.io import csv_text, figure_png, json_text, write_folder
+from prs3opt.plan import Plan, dense_csv
+from prs3opt.report import exercise_report, render_outputs, session_report
+
+__all__ = [
+    "PLAN_DPI",
+    "SERVO_DPI",
+    "report_json",
+    "plan_files",
+    "robot_plan_files",
+    "exercise_files",
+    "session_files",
+    "servo_files",
+    "programme_files",
+    "write_plan",
+    "write_robot_plan",
+    "write_exercise_report",
+    "write_session_plan",
+    "write_servo",
+    "write_programme",
+]
+
+#: Resolution of the plan figures (angles, forces, sliders, rom_path), dots per inch.
+PLAN_DPI = 110
+#: Resolution of the servo figures, dots per inch.
+SERVO_DPI = 120
+
+
+def report_json(report: dict[str, Any], diagnostics: Diagnostics | None = None) -> bytes:
+    """report.json: strict JSON of ``report``, its ``warnings`` followed by the captured
+    diagnostics (each message once)."""
+    rep = dict(report)
+    warnings = [str(w) for w in rep.get("warnings", [])]
+    for m in diagnostics.messages() if diagnostics is not None else []:
+        if m not in warnings:
+            warnings.append(m)
+    rep["warnings"] = warnings
+    return json_text(rep).encode()
+
+
+def _figures(draw: Callable[[], dict[str, Any]], dpi: int, prefix: str = "") -> dict[str, bytes]:
+    """Draw figures (stem -> Figure) and render each as PNG; every figure is closed."""
+    import matplotlib.pyplot as plt
+
+    figs = draw()
+    try:
+        return {f"{prefix}{stem}.png": figure_png(fig, dpi=dpi) for stem, fig in figs.items()}
+    finally:
+        for fig in figs.values():
+            plt.close(fig)
+
+
+def plan_files(plan: Plan, *, figures: bool = True, diagnostics: Diagnostics | None = None
+               ) -> dict[str, bytes]:
+    """plan.csv, the figures (PNG) and report.json of a plan (no setpoints)."""
+    from prs3opt.plan_plots import plan_figures
+
+    files = {"plan.csv": plan.csv_text().encode()}
+    if figures:
+        files.update(_figures(lambda: plan_figures(plan), PLAN_DPI))
+    files["report.json"] = report_json(plan.report(), diagnostics)
+    return files
+
+
+def _setpoints_csv(setpoints: Any) -> bytes:
+    header, table = setpoints.to_table()
+    return csv_text(header, table).encode()
+
+
+def servo_files(report: Any) -> dict[str, bytes]:
+    """servo.json and the servo figures (step, Bode, tracking, thrust) of a servo study
+    (:class:`~prs3opt.servo.ServoReport`)."""
+    from prs3opt import control_plots as cp
+
+    files = {"servo.json": json_text(report.to_dict()).encode()}
+    files.update(_figures(lambda: {
+        "step": cp.plot_step_responses(report.design), "bode": cp.plot_bode(report.design),
+        "tracking": cp.plot_tracking(report.tracking),
+        "thrust": cp.plot_thrust(report.tracking)}, SERVO_DPI, prefix="servo_"))
+    return files
+
+
+def robot_plan_files(rp: Any, *, figures: bool = True, diagnostics: Diagnostics | None = None
+                     ) -> dict[str, bytes]:
+    """What ``prs3opt plan`` writes for a :class:`~prs3opt.pipeline.RobotPlan`: plan.csv,
+    setpoints.csv, the figures, the servo files (if the servo step ran) and report.json."""
+    from prs3opt.plan_plots import plan_figures
+
+    files = {"plan.csv": rp.plan.csv_text().encode(),
+             "setpoints.csv": _setpoints_csv(rp.setpoints)}
+    if figures:
+        files.update(_figures(lambda: plan_figures(rp.plan), PLAN_DPI))
+    if rp.servo is not None:
+        files.update(servo_files(rp.servo))
+    files["report.json"] = report_json(rp.report(), diagnostics)
+    return files
+
+
+def exercise_files(rp: Any, *, pdf: bool = True, notes: list[str] | None = None,
+                   diagnostics: Diagnostics | None = None) -> dict[str, bytes]:
+    """A planned exercise with its clinician's report: plan.csv, setpoints.csv, the
+    servo files (if any), the figures, report.html, report.pdf and report.json (the plan's
+    report with the clinical summary and the warnings)."""
+    rep = exercise_report(rp, notes=notes)
+    files = {"plan.csv": rp.plan.csv_text().encode(),
+             "setpoints.csv": _setpoints_csv(rp.setpoints)}
+    if rp.servo is not None:
+        files.update(servo_files(rp.servo))
+    files.update(render_outputs(rp.plan, rep, pdf=pdf))
+    files["report.json"] = report_json(rep, diagnostics)
+    return files
+
+
+def session_files(sp: Any, *, figures: bool = True, pdf: bool = True,
+                  diagnostics: Diagnostics | None = None) -> dict[str, bytes]:
+    """A planned session (:class:`~prs3opt.session.SessionPlan`): plan.csv, setpoints.csv,
+    the figures, report.html, report.pdf and report.json."""
+    rep = session_report(sp)
+    files = {"plan.csv": dense_csv(sp.dense).encode(),
+             "setpoints.csv": _setpoints_csv(sp.setpoints)}
+    files.update(render_outputs(sp, rep, figures=figures, pdf=pdf))
+    files["report.json"] = report_json(rep, diagnostics)
+    return files
+
+
+def programme_files(programme: Any) -> dict[str, bytes]:
+    """programme.csv (the ranges of every session), programme.json and programme.png of a
+    :class:`~prs3opt.programme.Programme`."""
+    from prs3opt.programme import programme_figure
+
+    rows = programme.table()
+    head = ["session", "week", "number", "item", "name", "direction", "range_deg",
+            "working_limit_deg", "speed_deg_s", "clipped"]
+    lines = [",".join(head)] + [",".join(
+        (f"{r[h]:.6g}" if isinstance(r[h], float) else str(r[h])) for h in head) for r in rows]
+    sessions = programme.sessions()
+    summary = {"programme": programme.config.name, "source": programme.config.source,
+               "patient": programme.patient.name, "sessions": len(sessions),
+               "notes": [n for s in sessions for n in s.clipped], "rows": rows}
+    files = {"programme.csv": ("\n".join(lines) + "\n").encode(),
+             "programme.json": json_text(summary).encode()}
+    files.update(_figures(lambda: {"programme": programme_figure(programme)}, PLAN_DPI))
+    return files
+
+
+# ====================================================================== writing
+def write_plan(plan: Plan, out_dir: str | Path, *, figures: bool = True) -> dict[str, Path]:
+    """Write plan.csv, the figures and report.json of a plan as the folder ``out_dir``.
+
+    Returns
+    -------
+    dict of str to Path
+        The files written, by name.
+
+    Raises
+    ------
+    OutputError
+        The folder cannot be written or holds files prs3opt did not write; it is unchanged.
+    """
+    return write_folder(out_dir, plan_files(plan, figures=figures), command="plan")
+
+
+def write_robot_plan(rp: Any, out_dir: str | Path, *, figures: bool = True,
+                     diagnostics: Diagnostics | None = None) -> dict[str, Path]:
+    """Write what ``prs3opt plan`` writes (:func:`robot_plan_files`) as the folder
+    ``out_dir`` (see :func:`write_plan`)."""
+    return write_folder(out_dir, robot_plan_files(rp, figures=figures,
+                                                  diagnostics=diagnostics), command="plan")
+
+
+def write_exercise_report(rp: Any, out_dir: str | Path, *, pdf: bool = True,
+                          notes: list[str] | None = None,
+                          diagnostics: Diagnostics | None = None) -> dict[str, Path]:
+    """Write a planned exercise with its report (:func:`exercise_files`) as the folder
+    ``out_dir`` (see :func:`write_plan`)."""
+    return write_folder(out_dir, exercise_files(rp, pdf=pdf, notes=notes,
+                                                diagnostics=diagnostics), command="exercise")
+
+
+def write_session_plan(sp: Any, out_dir: str | Path, *, figures: bool = True, pdf: bool = True,
+                       diagnostics: Diagnostics | None = None) -> dict[str, Path]:
+    """Write a planned session (:func:`session_files`) as the folder ``out_dir`` (see
+    :func:`write_plan`)."""
+    return write_folder(out_dir, session_files(sp, figures=figures, pdf=pdf,
+                                               diagnostics=diagnostics), command="session")
+
+
+def write_servo(report: Any, out_dir: str | Path) -> dict[str, Path]:
+    """Write servo.json and the servo figures (:func:`servo_files`) as the folder
+    ``out_dir`` (see :func:`write_plan`)."""
+    return write_folder(out_dir, servo_files(report), command="servo")
+
+
+def write_programme(programme: Any, out_dir: str | Path) -> dict[str, Path]:
+    """Write programme.csv, programme.json and programme.png as the folder ``out_dir``
+    (see :func:`write_plan`)."""
+    return write_folder(out_dir, programme_files(programme), command="programme")
