@@ -393,6 +393,8 @@ def _run(args: argparse.Namespace) -> tuple[int, str]:
         return exc.exit_status, f"prs3opt: {exc}"
     except KeyboardInterrupt:
         return 130, "prs3opt: interrupted"
+    except OutputError as exc:
+        return 2, f"prs3opt: output error: {_one_line(exc)}"
     except ConfigError as exc:
         return 2, f"prs3opt: configuration error: {_one_line(exc)}"
     except (WorkspaceError, KinematicsError, InfeasiblePlan, VerificationError) as exc:

@@ -380,8 +380,9 @@ class FolderWriter:
             raise self._error(exc) from exc
         return self
 
-    def _error(self, exc: OSError) -> OutputError:
-        what = f" ({Path(exc.filename).name})" if getattr(exc, "filename", None) else ""
+    def _error(self, exc: OSError, name: str = "") -> OutputError:
+        name = name or (Path(exc.filename).name if getattr(exc, "filename", None) else "")
+        what = f" ({name})" if name else ""
         return OutputError(f"{_where(self.given)}: cannot be written: {exc.strerror}{what};"
                            " the folder is unchanged")
 
@@ -429,7 +430,7 @@ class FolderWriter:
         try:
             _write_new(path, data)
         except OSError as exc:
-            raise self._error(exc) from exc
+            raise self._error(exc, path.name) from exc
 
     def commit(self) -> dict[str, Path]:
         """Write the manifest and the deferred files, then replace the destination."""

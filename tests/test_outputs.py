@@ -1,0 +1,231 @@
+"""The one writer: whole folders, the manifest, obstacles, a full disk, permissions, strict JSON.
+
+Every expected value here is written by hand (file names, bytes, modes); nothing is taken
+from the writer under test.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import stat
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from prs3opt.exceptions import ConfigError, OutputError
+from prs3opt.io import (
+    MANIFEST,
+    FolderWriter,
+    check_destination,
+    check_file_destination,
+    csv_text,
+    foreign_entries,
+    json_text,
+    write_file,
+    write_folder,
+)
+
+
+def _contents(folder: Path) -> dict[str, bytes]:
+    """Every file under folder (relative path -> bytes), the manifests left out."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file() and p.name != MANIFEST}
+
+
+def _leftovers(parent: Path) -> list[str]:
+    return [p.name for p in parent.iterdir() if ".prs3opt-" in p.name]
+
+
+def test_a_folder_is_replaced_as_a_whole(tmp_path: Path) -> None:
+    out = tmp_path / "deep" / "out"
+    first = {"a.csv": b"1\n", "b.png": b"\x89PNG", "report.json": b"{}\n"}
+    written = write_folder(out, first, command="test")
+    assert _contents(out) == first
+    assert written == {n: out.resolve() / n for n in first}
+    # a second command's files replace the first's entirely: no stale a.csv or b.png
+    second = {"c.csv": b"2\n", "report.json": b'{"x": 1}\n'}
+    write_folder(out, second, command="other")
+    assert _contents(out) == second
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert manifest["files"] == ["c.csv", "report.json"] and manifest["command"] == "other"
+    assert _leftovers(out.parent) == []
+
+
+def test_an_error_while_rendering_leaves_the_old_folder(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    old = {"plan.csv": b"old\n", "report.json": b"{}\n"}
+    write_folder(out, old, command="test")
+    with pytest.raises(RuntimeError, match="figure failed"):
+        with FolderWriter(out, command="test") as w:
+            w.add("plan.csv", b"new\n")
+            raise RuntimeError("figure failed")
+    assert _contents(out) == old
+    assert _leftovers(tmp_path) == []
+
+
+def test_files_prs3opt_did_not_write_are_refused_and_kept(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    write_folder(out, {"plan.csv": b"1\n"}, command="test")
+    (out / "notes.txt").write_text("the patient's notes")
+    (out / "mine").mkdir()
+    with pytest.raises(OutputError, match=r"notes\.txt.*mine/|mine/.*notes\.txt"):
+        write_folder(out, {"plan.csv": b"2\n"}, command="test")
+    assert (out / "notes.txt").read_text() == "the patient's notes"
+    assert (out / "plan.csv").read_bytes() == b"1\n"
+    assert foreign_entries(out) == ["mine/", "notes.txt"]
+    # a folder without a manifest holds only the user's files; an empty one is free
+    plain = tmp_path / "plain"
+    plain.mkdir()
+    (plain / "report.json").write_text("{}")
+    with pytest.raises(OutputError, match="report.json"):
+        check_destination(plain)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    write_folder(empty, {"x.csv": b"x"}, command="test")
+    assert _contents(empty) == {"x.csv": b"x"}
+
+
+def test_a_manifest_does_not_vouch_for_a_symlink_or_a_changed_kind(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    write_folder(out, {"plan.csv": b"1\n", "fig.png": b"p"}, command="test")
+    (out / "plan.csv").unlink()
+    (out / "plan.csv").symlink_to(tmp_path / "elsewhere")
+    (out / "fig.png").unlink()
+    (out / "fig.png").mkdir()
+    assert foreign_entries(out) == ["fig.png/", "plan.csv"]
+
+
+def test_an_output_folder_inside_an_output_folder_is_prs3opts(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    write_folder(out, {"programme.csv": b"p"}, command="programme")
+    write_folder(out / "last_session", {"plan.csv": b"s"}, command="session")
+    assert foreign_entries(out) == []
+    (out / "last_session" / "mine.txt").write_text("x")
+    assert foreign_entries(out) == ["last_session/mine.txt"]
+
+
+def test_obstacles_in_the_way_of_the_folder(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    with pytest.raises(OutputError, match="is a file"):
+        check_destination(blocker)
+    with pytest.raises(OutputError, match=r"lies under .*file, which is a file"):
+        check_destination(blocker / "sub" / "out")
+    assert blocker.read_text() == "not a folder"
+    assert issubclass(OutputError, ConfigError)  # exit status 2 on the command line
+    # a single output file: a folder in its place is refused
+    (tmp_path / "model.xml").mkdir()
+    with pytest.raises(OutputError, match="is a folder"):
+        check_file_destination(tmp_path / "model.xml")
+
+
+def test_a_symlinked_destination_keeps_its_link(tmp_path: Path) -> None:
+    real = tmp_path / "real"
+    write_folder(real, {"a": b"1"}, command="test")
+    link = tmp_path / "link"
+    link.symlink_to(real)
+    write_folder(link, {"b": b"2"}, command="test")
+    assert link.is_symlink() and _contents(real) == {"b": b"2"}
+
+
+@pytest.mark.parametrize("mask, file_mode, dir_mode", [(0o022, 0o644, 0o755),
+                                                       (0o027, 0o640, 0o750),
+                                                       (0o077, 0o600, 0o700)])
+def test_files_and_folders_get_the_callers_umask(tmp_path: Path, mask: int, file_mode: int,
+                                                 dir_mode: int) -> None:
+    old = os.umask(mask)
+    try:
+        out = tmp_path / "new" / "out"
+        write_folder(out, {"plan.csv": b"1", "report.json": b"{}"}, command="test")
+        with FolderWriter(tmp_path / "batch", command="batch") as w:
+            w.add_folder("job", {"plan.csv": b"1"})
+        single = write_file(tmp_path / "single" / "model.xml", b"<mujoco/>")
+    finally:
+        os.umask(old)
+    for p in (out / "plan.csv", out / "report.json", out / MANIFEST,
+              tmp_path / "batch" / "job" / "plan.csv", single):
+        assert stat.S_IMODE(p.stat().st_mode) == file_mode, p
+    for d in (out, out.parent, tmp_path / "batch", tmp_path / "batch" / "job"):
+        assert stat.S_IMODE(d.stat().st_mode) == dir_mode, d
+
+
+def test_strict_json_and_csv() -> None:
+    text = json_text({"inf": math.inf, "nan": np.float64("nan"), "arr": np.array([1.5, 2]),
+                      "int": np.int64(3), "path": Path("a/b")})
+    assert json.loads(text) == {"inf": None, "nan": None, "arr": [1.5, 2.0], "int": 3,
+                                "path": "a/b"}
+    assert "Infinity" not in text and "NaN" not in text
+    assert csv_text(["a", "b"], np.array([[-0.0, 0.1]])) == "a,b\n0,0.10000000000000001\n"
+    with pytest.raises(ValueError, match="2 columns"):
+        csv_text(["a", "b"], np.zeros((2, 3)))
+
+
+def _mount_tmpfs(where: Path, options: str) -> bool:
+    """Mount a small tmpfs (root only); False where the system refuses."""
+    where.mkdir(parents=True, exist_ok=True)
+    if shutil.which("mount") is None or os.geteuid() != 0:
+        return False
+    proc = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)],
+                          capture_output=True)
+    return proc.returncode == 0
+
+
+def _umount(where: Path) -> None:
+    subprocess.run(["umount", str(where)], capture_output=True)
+
+
+def test_a_full_disk_leaves_the_old_folder_and_no_temporary_file(tmp_path: Path) -> None:
+    disk = tmp_path / "disk"
+    if not _mount_tmpfs(disk, "size=256k"):
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        out = disk / "out"
+        old = {"plan.csv": b"old plan\n", "report.json": b"{}\n"}
+        write_folder(out, old, command="test")
+        with pytest.raises(OutputError, match="No space left on device"):
+            write_folder(out, {"plan.csv": b"x" * 400_000, "report.json": b"{}"},
+                         command="test")
+        assert _contents(out) == old
+        assert _leftovers(disk) == []
+    finally:
+        _umount(disk)
+
+
+def test_a_read_only_parent_is_refused_before_any_work(tmp_path: Path) -> None:
+    parent = tmp_path / "ro"
+    if os.geteuid() == 0:
+        if not _mount_tmpfs(parent, "ro,size=64k"):
+            pytest.skip("cannot mount a read-only tmpfs here")
+    else:
+        parent.mkdir()
+        parent.chmod(0o555)
+    try:
+        with pytest.raises(OutputError, match="cannot be written|not writable"):
+            check_destination(parent / "out")
+        with pytest.raises(OutputError, match="cannot be written|not writable"):
+            write_folder(parent / "out", {"a": b"1"}, command="test")
+        assert list(parent.iterdir()) == []
+    finally:
+        if os.geteuid() == 0:
+            _umount(parent)
+        else:
+            parent.chmod(0o755)
+
+
+def test_a_batch_folder_gets_each_job_whole_and_the_summary_last(tmp_path: Path) -> None:
+    out = tmp_path / "batch"
+    write_folder(out, {"stale.csv": b"s"}, command="test")
+    with FolderWriter(out, command="batch") as w:
+        w.add_folder("job1", {"report.json": b"{}", "plan.csv": b"1"})
+        w.add("summary.json", b"{}")
+        w.add("summary.csv", b"name\n")
+        # nothing is in place before the end: the destination is still the old one
+        assert _contents(out) == {"stale.csv": b"s"}
+    assert _contents(out) == {"job1/plan.csv": b"1", "job1/report.json": b"{}",
+                              "summary.csv": b"name\n", "summary.json": b"{}"}
+    assert json.loads((out / MANIFEST).read_text())["folders"] == ["job1"]
