@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/prs3opt plan configs/exercises/circumduction.yaml --out out
+	MPLBACKEND=Agg $(BIN)/prs3opt plan configs/exercises/circumduction.yaml --out out/plan
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q

@@ -11,6 +11,7 @@ import yaml
 from prs3opt.batch import discover, plan_batch
 from prs3opt.cli import main
 from prs3opt.exceptions import ConfigError
+from prs3opt.io import MANIFEST
 
 QUICK = {"name": "quick", "robot": "paper", "patient": "default", "mode": "shaped",
          "reference": {"type": "sequence", "parts": [
@@ -49,9 +50,17 @@ def test_one_failure_is_reported_and_the_rest_go_on(folder, tmp_path) -> None:
     assert [r["name"] for r in rows] == ["broken", "quick", "weak"]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ok"] == 1 and summary["failed"] == 2 and summary["jobs"] == 3
+    # the batch folder is replaced as a whole: a job of an earlier batch leaves no folder
+    again = tmp_path / "again.yaml"
+    again.write_text(yaml.safe_dump({**QUICK, "name": "again"}))
+    plan_batch(again, out, workers=1, progress=False)
+    assert {p.name for p in out.iterdir()} == {"again", "summary.csv", "summary.json",
+                                                MANIFEST}
+    assert (out / "again" / MANIFEST).is_file() and (out / "again" / "report.json").is_file()
+    assert not [p for p in tmp_path.iterdir() if ".prs3opt-" in p.name]
 
 
-def test_cli_batch_exit_status_and_dask_scheduler(folder, tmp_path) -> None:
+def test_cli_batch_exit_status_and_dask_scheduler(folder, tmp_path, capsys) -> None:
     distributed = pytest.importorskip("dask.distributed")
     # all succeed on a Dask cluster reached by its address: exit 0
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
@@ -62,9 +71,14 @@ def test_cli_batch_exit_status_and_dask_scheduler(folder, tmp_path) -> None:
     rep = json.loads((tmp_path / "a" / "summary.json").read_text())
     assert rep["scheduler"].startswith("Dask scheduler tcp://") and rep["ok"] == 1
     # some fail: exit 3 (glob pattern, local process pool)
+    capsys.readouterr()
     code = main(["batch", str(folder / "[wb]*.yaml"), "--out", str(tmp_path / "b"),
                  "--workers", "2", "--no-progress"])
     assert code == 3
+    captured = capsys.readouterr()
+    assert captured.err.splitlines() == [
+        f"prs3opt: batch: 2 of 2 plans failed; see {tmp_path / 'b' / 'summary.csv'}"]
+    assert "FAILED weak" in captured.out and "FAILED broken" in captured.out
     # nothing matches: a configuration error, exit 2
     assert main(["batch", str(tmp_path / "none*.yaml"), "--out", str(tmp_path / "c")]) == 2
 

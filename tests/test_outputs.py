@@ -229,3 +229,91 @@ def test_a_batch_folder_gets_each_job_whole_and_the_summary_last(tmp_path: Path)
     assert _contents(out) == {"job1/plan.csv": b"1", "job1/report.json": b"{}",
                               "summary.csv": b"name\n", "summary.json": b"{}"}
     assert json.loads((out / MANIFEST).read_text())["folders"] == ["job1"]
+
+
+# ---------------------------------------------------------------------- the data path
+def _imports(module: str) -> list[tuple[str, bool]]:
+    """(imported prs3opt module, under TYPE_CHECKING) of every import in a module's source,
+    function-level imports included."""
+    import ast
+    import importlib.util
+
+    origin = importlib.util.find_spec(module).origin
+    tree = ast.parse(Path(origin).read_text())
+    guarded: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            guarded |= {id(n) for n in ast.walk(node)}
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        else:
+            continue
+        out += [(n, id(node) in guarded) for n in names if n.startswith("prs3opt")]
+    return out
+
+
+def _reaches(module: str, *targets: str, typing_ok: bool = False) -> list[str]:
+    return sorted({n for n, guarded in _imports(module)
+                   if any(n == t or n.startswith(t + ".") for t in targets)
+                   and not (typing_ok and guarded)})
+
+
+def test_the_data_path_runs_one_way() -> None:
+    # report renders: it neither plans nor writes
+    assert _reaches("prs3opt.report", "prs3opt.pipeline", "prs3opt.plan", "prs3opt.session",
+                    "prs3opt.ocp", "prs3opt.io", "prs3opt.outputs") == []
+    # sessions reach the setpoints through the pipeline, and the report through the writer
+    assert _reaches("prs3opt.session", "prs3opt.report", "prs3opt.smoothing",
+                    "prs3opt.stream", "prs3opt.io", "prs3opt.outputs") == []
+    assert "prs3opt.pipeline.stream_for" in {n for n, _ in _imports("prs3opt.session")}
+    # the servo computes; its files are written elsewhere; its figures import it for types only
+    assert _reaches("prs3opt.servo", "prs3opt.control_plots", "prs3opt.io") == []
+    assert _reaches("prs3opt.control_plots", "prs3opt.servo", typing_ok=True) == []
+    # the planner and the pipeline write nothing
+    for module in ("prs3opt.plan", "prs3opt.pipeline", "prs3opt.programme"):
+        assert _reaches(module, "prs3opt.io", "prs3opt.outputs") == [], module
+
+
+def test_only_the_writer_renames_or_writes_files() -> None:
+    """One atomic writer: the output modules render into memory and hand bytes to prs3opt.io."""
+    import ast
+    import importlib.util
+
+    forbidden = {"os.replace", "os.rename", "os.open", "tempfile.mkstemp", "tempfile.mkdtemp",
+                 "tempfile.TemporaryDirectory", "json.dump", "shutil.move", "open"}
+    for module in ("outputs", "report", "plan", "pipeline", "session", "programme", "batch",
+                   "servo", "cli", "plan_plots", "plotting", "control_plots"):
+        origin = importlib.util.find_spec(f"prs3opt.{module}").origin
+        calls = [n for n in ast.walk(ast.parse(Path(origin).read_text()))
+                 if isinstance(n, ast.Call)]
+        bad = [ast.unparse(n) for n in calls if ast.unparse(n.func) in forbidden
+               or isinstance(n.func, ast.Attribute) and n.func.attr in ("write_text",
+                                                                       "write_bytes")]
+        # savetxt and savefig only into an in-memory buffer (or a PDF being assembled)
+        bad += [ast.unparse(n) for n in calls if isinstance(n.func, ast.Attribute)
+                and n.func.attr in ("savetxt", "savefig") and n.args
+                and ast.unparse(n.args[0]) not in ("buf", "fig")]
+        assert bad == [], (module, bad)
+
+
+def test_importing_prs3opt_or_asking_for_help_draws_nothing() -> None:
+    """Matplotlib is imported where figures are drawn, not at import or for --help."""
+    import sys
+
+    code = ("import sys, contextlib, io\n"
+            "import prs3opt\n"
+            "from prs3opt.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    try:\n"
+            "        main(['--help'])\n"
+            "    except SystemExit:\n"
+            "        pass\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib'))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"

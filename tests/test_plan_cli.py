@@ -82,4 +82,36 @@ def test_infeasible_force_limit_exits_3_and_writes_nothing(
     assert main(["plan", str(_write(tmp_path, extra)), "--out", str(out)]) == 3
     err = capsys.readouterr().err
     assert "force_max" in err and "alpha" in err and "N" in err
+    assert len(err.splitlines()) == 1
     assert not out.exists()
+
+
+def test_setpoint_forces_carry_the_ankle_moment_by_the_mujoco_prototype(tmp_path: Path) -> None:
+    """The setpoints' F against an independent model: MuJoCo with the patient's ankle."""
+    from prs3opt.pipeline import prepare
+    from prs3opt.prototype import Prototype
+
+    rp = prepare(_write(tmp_path))
+    sp, load = rp.setpoints, rp.plan.problem.load
+    assert load.has_ankle
+    idx = np.arange(0, sp.t.size, 23)
+    proto = Prototype(rp.plan.problem.robot.config, load.payload)
+    args = (sp.t[idx], sp.q[idx], sp.dq[idx], sp.ddq[idx])
+    ref = proto.inverse_dynamics(*args, ankle=(load.stiffness, load.damping)).force
+    bare = proto.inverse_dynamics(*args).force
+    assert np.abs(sp.F[idx] - ref).max() < 1e-9 * np.abs(ref).max()
+    assert np.abs(sp.F[idx] - bare).max() > 1.0  # the ankle's moment is in them: newtons
+
+
+def test_a_glyph_the_font_lacks_is_recorded_not_printed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    ex = tmp_path / "ex.yaml"
+    ex.write_text(EXERCISE.format(root=ROOT, extra="") + 'name: "foot \U0001F9B6"\n')
+    out = tmp_path / "out"
+    assert main(["plan", str(ex), "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == ""
+    warnings = json.loads((out / "report.json").read_text())["warnings"]
+    assert any("Glyph 129462" in w for w in warnings)
+    assert "warning: UserWarning: Glyph 129462" in captured.out
