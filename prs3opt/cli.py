@@ -15,6 +15,8 @@ work and writes its files as one folder (:mod:`prs3opt.io`).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -415,10 +417,28 @@ def _run(args: argparse.Namespace) -> tuple[int, str]:
                    " (rerun with --debug)")
 
 
+def _parse(parser: argparse.ArgumentParser, argv: Sequence[str] | None
+           ) -> tuple[argparse.Namespace | None, tuple[int, str] | None]:
+    """Parse the options; a refusal is (status, argparse's one error line), not its usage."""
+    buf = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(buf):
+            return parser.parse_args(argv), None
+    except SystemExit as exc:
+        if exc.code in (0, None):
+            raise
+        lines = [line for line in buf.getvalue().splitlines() if line.strip()]
+        return None, (int(exc.code) if isinstance(exc.code, int) else 2,
+                      lines[-1] if lines else "prs3opt: error: invalid options")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, refused = _parse(parser, argv)
+    if refused is not None:
+        print(refused[1], file=sys.stderr)
+        return refused[0]
     try:
         with handlers():
             code, line = _run(args)

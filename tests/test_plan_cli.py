@@ -115,3 +115,12 @@ def test_a_glyph_the_font_lacks_is_recorded_not_printed(
     warnings = json.loads((out / "report.json").read_text())["warnings"]
     assert any("Glyph 129462" in w for w in warnings)
     assert "warning: UserWarning: Glyph 129462" in captured.out
+
+
+@pytest.mark.parametrize("argv", [["plan"], ["plan", "x.yaml", "--out", "o", "--mode", "fast"],
+                                  ["bogus"]])
+def test_a_bad_option_is_one_line_with_status_2(argv, capsys: pytest.CaptureFixture[str]
+                                                ) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "error:" in err
