@@ -57,6 +57,7 @@ __all__ = [
     "check_file_destination",
     "foreign_entries",
     "FolderWriter",
+    "replace_folder",
     "write_folder",
     "write_file",
     "write_text",
@@ -322,12 +323,25 @@ def _exchange(a: Path, b: Path) -> bool:
     raise OSError(err, os.strerror(err), str(b))
 
 
-def _swap(staging: Path, target: Path) -> Path | None:
-    """Put ``staging`` at ``target``; return where the old folder now is (None: no old)."""
+def replace_folder(new: str | Path, target: str | Path, *, exchange: bool = True
+                   ) -> Path | None:
+    """Put the folder ``new`` at ``target`` (same file system) in one step.
+
+    With ``exchange`` (and on Linux) ``renameat2(RENAME_EXCHANGE)`` swaps the two atomically;
+    otherwise ``target`` is renamed aside and ``new`` renamed into its place (call this with
+    SIGINT and SIGTERM blocked, :func:`prs3opt.interrupts.blocked`; on a failure of the second
+    rename the first is undone).
+
+    Returns
+    -------
+    Path or None
+        Where the old folder now is (for the caller to remove), None when there was none.
+    """
+    staging, target = Path(new), Path(target)
     if not os.path.lexists(target):
         os.rename(staging, target)
         return None
-    if _exchange(staging, target):
+    if exchange and _exchange(staging, target):
         return staging
     old = target.parent / f".{target.name}{_PREFIX}old-{secrets.token_hex(4)}"
     os.rename(target, old)
@@ -447,13 +461,13 @@ class FolderWriter:
             try:
                 if os.path.lexists(self.target):
                     self._refuse_foreign()
-                old = _swap(staging, self.target)
+                old = replace_folder(staging, self.target)
             except OSError as exc:
                 raise self._error(exc) from exc
             self.staging = None
             _fsync_dir(self.target.parent)
             if old is not None and foreign_entries(old):  # a file of the user's arrived
-                _remove(_swap(old, self.target))           # meanwhile: put it back
+                _remove(replace_folder(old, self.target))  # meanwhile: put it back
                 raise OutputError(f"{_where(self.given)}: a file that prs3opt did not write"
                                   " appeared in it while writing; the folder is unchanged")
             _remove(old)

@@ -26,6 +26,7 @@ from prs3opt.io import (
     csv_text,
     foreign_entries,
     json_text,
+    replace_folder,
     write_file,
     write_folder,
 )
@@ -54,6 +55,21 @@ def test_a_folder_is_replaced_as_a_whole(tmp_path: Path) -> None:
     manifest = json.loads((out / MANIFEST).read_text())
     assert manifest["files"] == ["c.csv", "report.json"] and manifest["command"] == "other"
     assert _leftovers(out.parent) == []
+
+
+@pytest.mark.parametrize("exchange", [True, False])
+def test_replace_folder_by_exchange_and_by_two_renames(tmp_path: Path, exchange: bool) -> None:
+    new, target = tmp_path / "new", tmp_path / "target"
+    new.mkdir()
+    (new / "n").write_text("new")
+    assert replace_folder(new, target, exchange=exchange) is None  # nothing to replace
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "o").write_text("other")
+    old = replace_folder(other, target, exchange=exchange)
+    assert sorted(os.listdir(target)) == ["o"] and (target / "o").read_text() == "other"
+    assert old is not None and sorted(os.listdir(old)) == ["n"]  # the old folder, aside
+    assert not other.exists() or other == old
 
 
 def test_an_error_while_rendering_leaves_the_old_folder(tmp_path: Path) -> None:
