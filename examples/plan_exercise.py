@@ -13,8 +13,8 @@ from __future__ import annotations
 from _common import output_folder
 
 from prs3opt.exercise import load_exercise
-from prs3opt.pipeline import prepare
 from prs3opt.outputs import write_exercise_report
+from prs3opt.pipeline import prepare
 from prs3opt.report import exercise_report
 
 if __name__ == "__main__":

@@ -16,8 +16,8 @@ import numpy as np
 from _common import output_folder
 
 from prs3opt.exercise import PlanningExercise
-from prs3opt.pipeline import prepare
 from prs3opt.outputs import write_exercise_report
+from prs3opt.pipeline import prepare
 
 #: Plantarflexion to 0.3 rad (17 deg) in 1.2 s and back (minimum-jerk ramps), SI units.
 BRISK = PlanningExercise.model_validate({

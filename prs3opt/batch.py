@@ -44,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from prs3opt.exceptions import ConfigError, Prs3Error
+from prs3opt.interrupts import checkpoint
 
 __all__ = ["BatchJob", "BatchResult", "SUMMARY_COLUMNS", "discover", "jobs_for", "run_job",
            "executor", "plan_batch"]
@@ -372,6 +373,7 @@ def plan_batch(targets: str | Path | Sequence[str | Path], out_dir: str | Path, 
                     if files:
                         writer.add_folder(job.name, files, command="batch")
                         rec["out"] = str(out / job.name)
+                        checkpoint("batch_job")
                     records[job.name] = rec
                     bar.update(1)
                     bar.set_postfix_str(f"{job.name}: {rec['status']}")

@@ -237,10 +237,13 @@ def check_destination(path: str | Path) -> Path:
         if foreign:
             shown = ", ".join(foreign[:10]) + (f" and {len(foreign) - 10} more"
                                                if len(foreign) > 10 else "")
+            legacy = ("" if (target / MANIFEST).is_file() else
+                      f" (it has no {MANIFEST}: a folder of yours, or of a prs3opt older than"
+                      " the manifest)")
             raise OutputError(
-                f"{_where(given)}: holds files prs3opt did not write ({shown}); prs3opt"
-                " replaces the whole folder and never deletes a file of yours: move them or"
-                " give another folder")
+                f"{_where(given)}: holds files prs3opt did not write ({shown}){legacy};"
+                " prs3opt replaces the whole folder and never deletes a file of yours: move"
+                " them or give another folder")
         _probe(target.parent, given)
     else:
         _probe(existing, given)

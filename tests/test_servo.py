@@ -18,6 +18,7 @@ import pytest
 from prs3opt.config import load_patient_config
 from prs3opt.load import Load
 from prs3opt.motion import Motion
+from prs3opt.outputs import write_servo
 from prs3opt.robot import load_robot
 from prs3opt.servo import (
     design_gains,
@@ -27,7 +28,6 @@ from prs3opt.servo import (
     servo_study,
     simulate_servo,
 )
-from prs3opt.outputs import write_servo
 from prs3opt.smoothing import smooth_setpoints
 
 DT = 1e-3

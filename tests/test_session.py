@@ -13,6 +13,7 @@ import pytest
 
 from prs3opt.exceptions import ConfigError, InfeasiblePlan, VerificationError
 from prs3opt.exercise import PlanningExercise
+from prs3opt.outputs import write_session_plan
 from prs3opt.session import (
     SessionItem,
     load_session,
@@ -21,7 +22,6 @@ from prs3opt.session import (
     scale_reference,
     session_from_dict,
 )
-from prs3opt.outputs import write_session_plan
 from prs3opt.units import to_si
 
 QUICK = {"name": "quick", "robot": "paper", "mode": "shaped",

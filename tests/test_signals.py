@@ -202,3 +202,21 @@ def test_an_unusable_out_is_refused_before_any_work(files, tmp_path) -> None:
         (line,) = proc.stderr.splitlines()
         assert str(blocker) in line
     assert blocker.read_text() == "mine"
+
+
+def test_an_interrupted_batch_stops_its_workers_and_leaves_the_old_folder(files, old_folder,
+                                                                          tmp_path) -> None:
+    """SIGTERM once the quick job's folder is written, while the slow one still solves."""
+    jobs = tmp_path / "jobs"
+    jobs.mkdir()
+    shutil.copy(files["quick"], jobs / "a_quick.yaml")
+    shutil.copy(files["slow"], jobs / "b_slow.yaml")
+    before = _snapshot(old_folder)
+    t0 = time.monotonic()
+    status, err = _interrupt(["batch", str(jobs), "--out", str(old_folder), "--workers", "2",
+                              "--no-progress"], "batch_job", signal.SIGTERM, tmp_path)
+    assert time.monotonic() - t0 < 25  # the slow job alone takes about 30 s
+    assert status == 143
+    assert err.splitlines() == ["prs3opt: interrupted by SIGTERM"]
+    assert _snapshot(old_folder) == before
+    assert _leftovers(tmp_path) == []
