@@ -10,6 +10,12 @@ A refused command prints exactly one line on stderr; a successful one prints not
 (the libraries' warnings are captured, :mod:`prs3opt.diagnostics`, written into report.json
 under ``warnings`` and printed on stdout). Every command checks its ``--out`` before any
 work and writes its files as one folder (:mod:`prs3opt.io`).
+
+A new command's function renders its files in memory (file name -> bytes) and hands them to
+``prs3opt.io.write_folder(args.out, files, command=args.command)``; ``args.diagnostics``
+holds what was captured so far (``prs3opt.outputs.report_json(report, args.diagnostics)``
+adds it to a report.json); ``args.refusal`` is the one stderr line of a non-zero status the
+function returns itself (4, for example).
 """
 
 from __future__ import annotations

@@ -93,13 +93,13 @@ def _setpoints_csv(setpoints: Any) -> bytes:
 def servo_files(report: Any) -> dict[str, bytes]:
     """servo.json and the servo figures (step, Bode, tracking, thrust) of a servo study
     (:class:`~prs3opt.servo.ServoReport`)."""
-    from prs3opt import control_plots as cp
+    from prs3opt.control_plots import plot_bode, plot_step_responses, plot_thrust, plot_tracking
 
     files = {"servo.json": json_text(report.to_dict()).encode()}
     files.update(_figures(lambda: {
-        "step": cp.plot_step_responses(report.design), "bode": cp.plot_bode(report.design),
-        "tracking": cp.plot_tracking(report.tracking),
-        "thrust": cp.plot_thrust(report.tracking)}, SERVO_DPI, prefix="servo_"))
+        "step": plot_step_responses(report.design), "bode": plot_bode(report.design),
+        "tracking": plot_tracking(report.tracking),
+        "thrust": plot_thrust(report.tracking)}, SERVO_DPI, prefix="servo_"))
     return files
 
 
