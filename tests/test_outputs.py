@@ -333,3 +333,26 @@ def test_importing_prs3opt_or_asking_for_help_draws_nothing() -> None:
                           timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]"
+
+
+def test_capture_takes_casadi_and_python_warnings_off_stderr(capsys) -> None:
+    import sys
+
+    import casadi as ca
+
+    from prs3opt.diagnostics import capture
+
+    x = ca.SX.sym("x")
+    solver = ca.nlpsol("nan", "ipopt", {"x": x, "f": ca.sqrt(x)},
+                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})
+    capsys.readouterr()
+    with capture() as diag:
+        solver(x0=-1.0)                      # sqrt(-1): CasADi warns of a NaN
+        np.log(np.zeros(1))                  # numpy: RuntimeWarning, divide by zero
+        sys.stderr.write("batch: 50%\r")     # a progress bar passes through
+    messages = diag.messages()
+    assert any(m.startswith("CasADi: ") and "NaN detected" in m for m in messages)
+    assert any(m.startswith("RuntimeWarning: divide by zero") for m in messages)
+    captured = capsys.readouterr()
+    assert captured.err == "batch: 50%\r"
+    assert sys.stderr is not None and "CasADi" not in captured.out
