@@ -88,6 +88,7 @@ def handlers() -> Iterator[None]:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+        _state["signum"] = None
 
 
 def pending() -> int | None:
