@@ -74,6 +74,9 @@ def test_report_has_the_figures_the_margins_and_the_warning(tight) -> None:
     for key in rep["margins"]:
         assert f"<td>{key}</td>" in html_text
     assert rep["margins"].keys() == rp.plan.verification.margins.keys()
+    # one report.json: the robot plan's (setpoints, safe stop) and the clinician's parts
+    assert {"setpoints", "safe_stop", "clinical", "sliders", "warnings"} <= rep.keys()
+    assert rep["setpoints"]["samples"] == rp.setpoints.t.size
     # the force limit within 3 % shows as a warning, in the HTML too
     warns = [w for w in rep["warnings"] if "pushing force of actuator" in w]
     assert warns
