@@ -150,7 +150,7 @@ def jobs_for(targets: str | Path | Sequence[str | Path], *, patients: Sequence[s
 
     options = {k: v for k, v in (("intervals", intervals), ("mode", mode)) if v}
     jobs: list[BatchJob] = []
-    names: set[str] = set()
+    names: set[str] = {"summary.csv", "summary.json"}  # the batch folder's own files
 
     def name_for(base: str) -> str:
         name, k = base, 2
