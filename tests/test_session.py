@@ -13,6 +13,7 @@ import pytest
 
 from prs3opt.exceptions import ConfigError, InfeasiblePlan, VerificationError
 from prs3opt.exercise import PlanningExercise
+from prs3opt.outputs import write_session_plan
 from prs3opt.session import (
     SessionItem,
     load_session,
@@ -20,7 +21,6 @@ from prs3opt.session import (
     plan_session,
     scale_reference,
     session_from_dict,
-    write_session_plan,
 )
 from prs3opt.units import to_si
 
