@@ -7,9 +7,9 @@ The public API for scripts::
     k = robot.inverse_kinematics(0.0, 0.1, -0.05)
 """
 
-__version__ = "0.1.0"
+from importlib.metadata import version
 
-from prs3opt.config import (  # noqa: E402
+from prs3opt.config import (
     ExerciseConfig,
     Limits,
     PatientConfig,
@@ -18,7 +18,7 @@ from prs3opt.config import (  # noqa: E402
     load_patient_config,
     load_robot_config,
 )
-from prs3opt.exceptions import (  # noqa: E402
+from prs3opt.exceptions import (
     ConfigError,
     InfeasiblePlan,
     KinematicsError,
@@ -26,12 +26,15 @@ from prs3opt.exceptions import (  # noqa: E402
     VerificationError,
     WorkspaceError,
 )
-from prs3opt.experiment import Experiment, load_experiment  # noqa: E402
-from prs3opt.load import Load  # noqa: E402
-from prs3opt.motion import Motion  # noqa: E402
-from prs3opt.pipeline import RobotPlan, prepare, write_robot_plan  # noqa: E402
-from prs3opt.plan import Plan, plan_exercise, write_plan  # noqa: E402
-from prs3opt.robot import Robot, load_robot  # noqa: E402
+from prs3opt.experiment import Experiment, load_experiment
+from prs3opt.load import Load
+from prs3opt.motion import Motion
+from prs3opt.pipeline import RobotPlan, prepare, write_robot_plan
+from prs3opt.plan import Plan, plan_exercise, write_plan
+from prs3opt.robot import Robot, load_robot
+
+#: The installed distribution's version (pyproject.toml).
+__version__ = version("prs3opt")
 
 #: Load an exercise file with a motion: block, sampled and workspace-checked.
 load_exercise = load_experiment

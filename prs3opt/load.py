@@ -86,6 +86,14 @@ class Load:
         extra[_MX], extra[_MX + 1] = mx, my
         return vec + ca.vertcat(*extra)
 
+    def function(self) -> ca.Function:
+        """``load(t, q, dq) -> load vector``: :meth:`symbolic` as a Function of time ``t``
+        (s), the pose ``q`` (m, rad) and its rates ``dq`` (m/s, rad/s), with the passive
+        ankle moment."""
+        t, q, dq = ca.SX.sym("t"), ca.SX.sym("q", 3), ca.SX.sym("dq", 3)
+        return ca.Function("load", [t, q, dq], [self.symbolic(t, q, dq)],
+                           ["t", "q", "dq"], ["load"])
+
     def _time_part(self, t: ca.SX | ca.MX) -> ca.SX | ca.MX:
         zero = t * 0
         parts = [zero + v for v in self._payload_values()]

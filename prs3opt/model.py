@@ -18,12 +18,12 @@ import shutil
 import subprocess
 import tempfile
 from dataclasses import dataclass, field
+from importlib.metadata import version
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from prs3opt import __version__
 from prs3opt.config import Geometry, Inertias, Masses, RobotConfig
 from prs3opt.dynamics import Dynamics, build_dynamics
 from prs3opt.geometry import Chain, build_chain
@@ -37,6 +37,9 @@ __all__ = [
     "compiled_functions",
     "find_compiler",
 ]
+
+#: prs3opt's version (the installed distribution's metadata), part of the cache keys.
+VERSION = version("prs3opt")
 
 #: Names of the Functions that the compiled path provides.
 COMPILED = ("kinematics", "derivatives", "inverse_dynamics", "forward_dynamics", "mass_matrix")
@@ -119,7 +122,7 @@ def _build(key: str) -> SymbolicModel:
         platform_inertia=inertias.platform,
         gravity=float(data["gravity"]),
     )
-    digest = hashlib.sha256(f"{key}|{__version__}|{ca.__version__}".encode()).hexdigest()[:16]
+    digest = hashlib.sha256(f"{key}|{VERSION}|{ca.__version__}".encode()).hexdigest()[:16]
     return SymbolicModel(chain, dyn, _functions(chain, dyn), digest)
 
 
@@ -244,7 +247,7 @@ def _code_digest(funs: tuple[ca.Function, ...]) -> str:
     """
     ident = tuple(id(f) for f in funs)
     if ident not in _DIGESTS:
-        h = hashlib.sha256(f"{__version__}|{ca.__version__}|{_DRIVER}|{_WRAPPER}".encode())
+        h = hashlib.sha256(f"{VERSION}|{ca.__version__}|{_DRIVER}|{_WRAPPER}".encode())
         for f in funs:
             h.update(f.serialize().encode())
         _DIGESTS[ident] = (funs, h.hexdigest()[:16])  # keeps funs alive: ids stay unique

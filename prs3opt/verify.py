@@ -1,9 +1,9 @@
 """Dense verification of a plan: every limit on a grid of at least 1 kHz.
 
 The trajectory is sampled exactly as the transcription integrates it (the piecewise cubic of
-:class:`~prs3opt.ocp.PiecewiseCubic`, mapped through the reference's path in the path modes),
-and every quantity is recomputed with the robot's numeric model (:meth:`Robot.evaluate`),
-independently of the OCP's constraint functions.
+:class:`~prs3opt.ocp.trajectories.PiecewiseCubic`, mapped through the reference's path in the
+path modes), and every quantity is recomputed with the robot's numeric model
+(:meth:`Robot.evaluate`), independently of the OCP's constraint functions.
 
 Tolerance: a limit counts as violated when the value passes the bound by more than
 ``RELATIVE_TOLERANCE`` times the bound's magnitude plus a small absolute tolerance of the
@@ -14,12 +14,15 @@ relative back-off of 1e-4 at nodes and interval midpoints, so a correct plan pas
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from prs3opt.config import Limits
 from prs3opt.exceptions import VerificationError
-from prs3opt.ocp import OcpProblem, load_function
+
+if TYPE_CHECKING:
+    from prs3opt.config import Limits
+    from prs3opt.ocp.problem import OcpProblem
 
 __all__ = [
     "RELATIVE_TOLERANCE",
@@ -143,7 +146,7 @@ def sample_dense(problem: OcpProblem, trajectory, rate: float = 1000.0) -> Dense
     x, y, gamma, _h, theta, root, cone, jac = robot.evaluate("kinematics", q)
     h, dh, ddh, dddh, omega = robot.evaluate("derivatives", q, dq, ddq, dddq)
     n = t.size
-    lv = np.asarray(load_function(problem).map(n)(t[None, :], q.T, dq.T)).T
+    lv = np.asarray(problem.load.function().map(n)(t[None, :], q.T, dq.T)).T
     force = robot.evaluate("inverse_dynamics", q, dq, ddq, lv)[0]
     cond = robot.condition_number(jac.reshape(-1, 3, 3))
     return DenseTrajectory(t, q, dq, ddq, dddq, x[:, 0], y[:, 0], gamma[:, 0], h, dh, ddh, dddh,

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 import prs3opt.ocp as ocp
-from prs3opt import condition
 from prs3opt.exceptions import InfeasiblePlan
 from prs3opt.exercise import PlanningExercise
+from prs3opt.ocp import condition, screening
 from prs3opt.plan import build_problem, plan_exercise
 from prs3opt.robot import load_robot
 
@@ -167,7 +167,7 @@ def test_block_joining_after_a_solve_gets_its_variables(robot, tight, c_max,
                                                         monkeypatch) -> None:
     # nothing joins at the guess: the block joins after the first solve, and its auxiliary
     # variables are added to the solution to restart from
-    monkeypatch.setattr(ocp, "SCREEN_GUESS", -np.inf)
+    monkeypatch.setattr(screening, "SCREEN_GUESS", -np.inf)
     late = plan_exercise(_exercise({"condition_max": c_max}), robot=robot)
     assert late.solution.rounds >= 2 and "condition_max" in late.solution.blocks
     _same_plan(late, tight)

@@ -13,8 +13,8 @@ import pytest
 from prs3opt import ocp
 from prs3opt.exceptions import VerificationError
 from prs3opt.exercise import PlanningExercise
-from prs3opt.junctions import crossing, junction_rows, junctions_of
-from prs3opt.ocp import PathTrajectory, PiecewiseCubic
+from prs3opt.ocp import PathTrajectory, PiecewiseCubic, solve
+from prs3opt.ocp.transcriptions.junctions import crossing, junction_rows, junctions_of
 from prs3opt.plan import build_problem, plan_exercise
 from prs3opt.robot import load_robot
 from prs3opt.verify import verify
@@ -93,7 +93,7 @@ def test_time_optimal_checks_the_jerk_where_two_ramps_meet(robot, monkeypatch) -
     ex = _exercise({"type": "sequence", "parts": [UP, DOWN]})
     # without refinement sigma passes the junction too fast: the jerk jumps past its limit
     with monkeypatch.context() as m:
-        m.setattr(ocp, "MAX_REFINEMENTS", 0)
+        m.setattr(solve, "MAX_REFINEMENTS", 0)
         with pytest.raises(VerificationError, match="slider_jerk"):
             plan_exercise(ex, robot=robot)
     plan = plan_exercise(ex, robot=robot)
@@ -148,7 +148,7 @@ def test_refinement_leaves_far_blocks_out_without_changing_the_plan(robot) -> No
 
 
 def test_piece_rows_are_exact_next_to_a_junction(robot) -> None:
-    from prs3opt.junctions import piece_of, piece_rows, pieces_of
+    from prs3opt.ocp.transcriptions.junctions import piece_of, piece_rows, pieces_of
 
     problem, _ = build_problem(_exercise({"type": "sequence", "parts": [UP, DOWN]}),
                                robot=robot)

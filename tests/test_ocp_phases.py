@@ -11,7 +11,7 @@ import pytest
 
 from prs3opt.exercise import PlanningExercise
 from prs3opt.ocp import PiecewiseCubic, transcription_for
-from prs3opt.ocp_phases import HOLD_INTERVALS, phases_of
+from prs3opt.ocp.transcriptions.phased import HOLD_INTERVALS, phases_of
 from prs3opt.plan import build_problem, plan_exercise
 from prs3opt.robot import load_robot
 

@@ -14,6 +14,7 @@ import pytest
 
 import prs3opt.ocp as ocp
 from prs3opt.exercise import PlanningExercise
+from prs3opt.ocp import screening
 from prs3opt.plan import build_problem, plan_exercise
 from prs3opt.robot import load_robot
 
@@ -49,7 +50,7 @@ def test_bspline_nodes_follow_the_exact_flow(robot) -> None:
     nodes, jerk, _ = tr.unpack(problem, w)
     h = problem.reference.duration / problem.options.intervals
     x, v, a = nodes[:3], nodes[3:6], nodes[6:]
-    flow = ocp.MultipleShootingJerk._flow(x[:, :-1], v[:, :-1], a[:, :-1], jerk, h)
+    flow = ocp.flow(x[:, :-1], v[:, :-1], a[:, :-1], jerk, h)
     for got, want in zip(flow, (x[:, 1:], v[:, 1:], a[:, 1:]), strict=True):
         assert np.max(np.abs(got - want)) <= 1e-9 * (1 + np.max(np.abs(want)))
     # at rest on the reference's end poses by construction
@@ -93,7 +94,7 @@ def test_screening_finds_the_plan_of_the_full_nlp(robot, peak) -> None:
 def test_a_block_left_out_joins_when_its_limit_comes_near(robot, peak, monkeypatch) -> None:
     # nothing joins at the guess: the first NLP has no path constraint at all, the force
     # block must join after the first solve, and the plan must equal the full NLP's
-    monkeypatch.setattr(ocp, "SCREEN_GUESS", -np.inf)
+    monkeypatch.setattr(screening, "SCREEN_GUESS", -np.inf)
     ocp.clear_cache()
     limits = {"force_max": 0.98 * peak}
     plan = plan_exercise(_exercise("track", limits), robot=robot)
@@ -129,7 +130,7 @@ def test_assembled_constraint_jacobian_matches_casadis(robot, peak, transcriptio
     problem, _ = build_problem(ex, robot=robot)
     tr = ocp.transcription_for(problem)
     blocks = ocp.blocks_in_force(problem)
-    built, _ = ocp._built(problem, tr, blocks)
+    built, _ = ocp.built_nlp(problem, tr, blocks)
     assert built.jac_g is not None
     x, g = built.nlp["x"], built.nlp["g"]
     auto = ca.Function("auto", [x, built.nlp["p"]], [g, ca.jacobian(g, x)])
@@ -145,6 +146,6 @@ def test_assembled_constraint_jacobian_matches_casadis(robot, peak, transcriptio
     # with the condition number (auxiliary variables) CasADi's own Jacobian is kept
     with_cond, _ = build_problem(_exercise("track", {"condition_max": 30.0},
                                            screening=False), robot=robot)
-    built_c, _ = ocp._built(with_cond, ocp.transcription_for(with_cond),
+    built_c, _ = ocp.built_nlp(with_cond, ocp.transcription_for(with_cond),
                             ocp.blocks_in_force(with_cond))
     assert built_c.jac_g is None

@@ -10,7 +10,7 @@ where the path stands still, sigma races. Here every piece is a phase of its own
 * a uniform cubic B-spline of sigma with its own interval length (T_k / N_k), all its
   control points free, joined to its neighbours with sigma, sd and sdd continuous, at rest
   at both ends of the exercise; every junction is a node, checked from both sides with each
-  piece's own one-sided derivatives (:func:`prs3opt.ocp._block_symbolic` with a window);
+  piece's own one-sided derivatives (:func:`prs3opt.ocp.rows.block_symbolic` with a window);
 * a rest keeps its prescribed duration (the therapist's rest is not part of the traversal)
   and has no rows: the pose stands still there, and the static forces are checked along the
   whole path before the solve;
@@ -20,10 +20,11 @@ where the path stands still, sigma races. Here every piece is a phase of its own
   passes its bound between the check points by more than :data:`REFINE_FRACTION` of the
   dense check's relative tolerance, a check point joins the NLP there and the NLP is solved
   again from the solution (:meth:`PhasedBSpline.refine`, called by
-  :func:`prs3opt.ocp.solve_ocp`).
+  :func:`prs3opt.ocp.solve.solve_ocp`).
 
-The plan is a :class:`~prs3opt.ocp.PathTrajectory` whose sigma is a C2 piecewise cubic with
-intervals of different lengths (:class:`~prs3opt.ocp.PiecewiseCubic` with ``breaks``).
+The plan is a :class:`~prs3opt.ocp.trajectories.PathTrajectory` whose sigma is a C2
+piecewise cubic with intervals of different lengths
+(:class:`~prs3opt.ocp.trajectories.PiecewiseCubic` with ``breaks``).
 """
 
 from __future__ import annotations
@@ -31,32 +32,24 @@ from __future__ import annotations
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
 
-from prs3opt.junctions import jumps
-from prs3opt.ocp import (
-    INSIDE,
-    REFINE_FRACTION,
-    REFINE_SAMPLES,
-    Built,
-    MultipleShootingJerk,
-    OcpProblem,
-    PathTrajectory,
-    PiecewiseCubic,
-    Transcription,
-    _block_symbolic,
-    _relative_margin,
-    _spline_states,
-    all_blocks,
-    block_bounds,
-    bulges,
-    hessian_mode,
-)
+from prs3opt.ocp.problem import hessian_mode
+from prs3opt.ocp.rows import INSIDE, all_blocks, block_bounds, block_symbolic
+from prs3opt.ocp.screening import REFINE_SAMPLES, bulges, relative_margin
+from prs3opt.ocp.trajectories import PathTrajectory, PiecewiseCubic, flow
+from prs3opt.ocp.transcriptions.base import Built, Transcription
+from prs3opt.ocp.transcriptions.bspline import spline_states
+from prs3opt.ocp.transcriptions.junctions import jumps
 
-__all__ = ["Phase", "phases_of", "PhasedBSpline", "REFINE_SAMPLES", "REFINE_FRACTION"]
+if TYPE_CHECKING:
+    from prs3opt.ocp.problem import OcpProblem
+
+__all__ = ["Phase", "phases_of", "phase_rows", "PhasedBSpline", "HOLD_INTERVALS",
+           "MIN_INTERVALS", "FRACTIONS"]
 
 #: Intervals of a rest (sigma's motion there has no effect on the plan).
 HOLD_INTERVALS = 3
@@ -137,7 +130,7 @@ def phase_rows(problem: OcpProblem, phs: tuple[Phase, ...]) -> list[dict[str, ca
     key = f"{hessian_mode(problem)}|{problem.key}|{phs!r}"
     if problem.key and key in _ROWS:
         return _ROWS[key]
-    out = [{} if ph.hold else _block_symbolic(problem, (ph.start, ph.end)) for ph in phs]
+    out = [{} if ph.hold else block_symbolic(problem, (ph.start, ph.end)) for ph in phs]
     if problem.key:
         _ROWS[key] = out
         while len(_ROWS) > _ROWS_SIZE:
@@ -158,9 +151,9 @@ class _Part:
 
 
 def _flow(part: _Part, f: float) -> tuple[Any, Any, Any]:
+    """sigma, sd, sdd at fraction ``f`` of every interval of a phase."""
     n = part.nodes
-    return MultipleShootingJerk._flow(n[0:1, :-1], n[1:2, :-1], n[2:3, :-1], part.jerk,
-                                      f * part.h)
+    return flow(n[0:1, :-1], n[1:2, :-1], n[2:3, :-1], part.jerk, f * part.h)
 
 
 def _stack(parts: list[Any]) -> Any:
@@ -199,7 +192,7 @@ def _check_points(part: _Part, jerk_ends: bool) -> tuple[Any, Any]:
 def _point(part: _Part, i: int, f: float) -> tuple[Any, Any]:
     """State (4, 1) and time of one point: fraction f of interval i."""
     n = part.nodes
-    x, v, a = MultipleShootingJerk._flow(n[0, i], n[1, i], n[2, i], part.jerk[0, i], f * part.h)
+    x, v, a = flow(n[0, i], n[1, i], n[2, i], part.jerk[0, i], f * part.h)
     return _stack([x, v, a, part.jerk[0, i]]), part.t0 + (i + f) * part.h
 
 
@@ -242,7 +235,7 @@ class PhasedBSpline(Transcription):
             duration = float(w[dur_at]) if numeric else w[dur_at]
             dur_at += 1
             h = duration / ph.intervals
-            nodes, jerk = _spline_states(c, h, ph.intervals)
+            nodes, jerk = spline_states(c, h, ph.intervals)
             parts.append(_Part(nodes, jerk, c, h, t0, duration))
             t0 = t0 + duration
         return parts
@@ -419,7 +412,7 @@ class PhasedBSpline(Transcription):
         for name in names:
             lo, hi = block_bounds(problem, name)
             got = [g for _k, g, _f in self._rows_at(problem, w, name)]
-            out[name] = _relative_margin(np.hstack(got), lo, hi) if got else np.inf
+            out[name] = relative_margin(np.hstack(got), lo, hi) if got else np.inf
         return out
 
     def refine(self, problem: OcpProblem, w: np.ndarray, built: Built) -> tuple:

@@ -1,0 +1,298 @@
+"""The package's shape: no import cycles, no private names across modules, small modules, a
+light ``import prs3opt``.
+
+Every module under prs3opt/ (and every test file, for private names) is parsed with ``ast``;
+function-level imports count, imports under ``if TYPE_CHECKING:`` (types only) do not.
+Importing ``a.b.c`` from outside the package ``a.b`` also runs ``a/b/__init__.py``, so it
+counts as an import of ``a.b`` too (a package's ``__init__`` that re-exports its modules
+closes a cycle with any module it reaches that imports back into the package).
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "prs3opt"
+TESTS = ROOT / "tests"
+
+#: Longest module, in lines (the developers' guide).
+MAX_LINES = 800
+
+# ---------------------------------------------------------------------------------------------
+# Allow-lists: files owned by other branches that still break a rule today. Each entry names
+# what it excuses; the lead empties them after merging those branches. Nothing of the OCP,
+# model, stream or oracles packages (nor verify, experiment, motion, simulation, workspace) may
+# be listed here.
+# ---------------------------------------------------------------------------------------------
+#: Import edges (importer, imported) left out of the cycle check.
+ALLOWED_EDGES = {
+    # servo imports control_plots (function level) to draw, control_plots imports servo's
+    # result types: the output writer's branch moves the drawing out of servo.
+    ("prs3opt.servo", "prs3opt.control_plots"),
+}
+#: (file relative to the project, imported module, private name) allowed for now.
+ALLOWED_PRIVATE = {
+    # programme formats its errors with session's helper (input hardening's branch).
+    ("prs3opt/programme.py", "prs3opt.session", "_format_errors"),
+}
+#: Files allowed over MAX_LINES for now.
+ALLOWED_LONG = {
+    "prs3opt/session.py",  # 950 lines (input hardening's branch)
+    # split by this branch's next commits (stream/ and oracles/ packages):
+    "prs3opt/smoothing.py",
+    "prs3opt/prototype.py",
+}
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _modules() -> dict[str, Path]:
+    return {_module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+MODULES = _modules()
+
+
+def _is_type_checking(node: ast.If) -> bool:
+    test = node.test
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def _imports(tree: ast.AST) -> list[ast.Import | ast.ImportFrom]:
+    """Every import statement, at any depth, except those under ``if TYPE_CHECKING:``."""
+    out: list[ast.Import | ast.ImportFrom] = []
+
+    def visit(node: ast.AST) -> None:
+        if isinstance(node, ast.If) and _is_type_checking(node):
+            for child in node.orelse:
+                visit(child)
+            return
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            out.append(node)
+        for child in ast.iter_child_nodes(node):
+            visit(child)
+
+    visit(tree)
+    return out
+
+
+def _base(node: ast.ImportFrom, importer: str, is_package: bool) -> str:
+    """The absolute module an ``from ... import`` names (relative imports resolved)."""
+    if not node.level:
+        return node.module or ""
+    parts = importer.split(".")
+    keep = len(parts) - node.level + (1 if is_package else 0)
+    return ".".join(parts[:keep] + ([node.module] if node.module else []))
+
+
+def _known(name: str) -> str | None:
+    """The longest prefix of a dotted name that is a prs3opt module, or None."""
+    parts = name.split(".")
+    for k in range(len(parts), 0, -1):
+        if ".".join(parts[:k]) in MODULES:
+            return ".".join(parts[:k])
+    return None
+
+
+def _targets(node: ast.Import | ast.ImportFrom, importer: str,
+             is_package: bool) -> list[tuple[str, str | None]]:
+    """(module, imported name or None) for every prs3opt module an import statement names."""
+    out = []
+    if isinstance(node, ast.Import):
+        for alias in node.names:
+            mod = _known(alias.name)
+            if mod:
+                out.append((mod, None))
+        return out
+    base = _base(node, importer, is_package)
+    for alias in node.names:
+        sub = f"{base}.{alias.name}"
+        if sub in MODULES:
+            out.append((sub, None))
+        elif (mod := _known(base)) is not None:
+            out.append((mod, alias.name))
+    return out
+
+
+def _graph() -> dict[str, set[str]]:
+    """Import edges among prs3opt's modules, the packages' ``__init__`` included."""
+    graph: dict[str, set[str]] = {m: set() for m in MODULES}
+    for importer, path in MODULES.items():
+        is_package = path.name == "__init__.py"
+        for node in _imports(ast.parse(path.read_text(), str(path))):
+            for target, _name in _targets(node, importer, is_package):
+                edges = {target}
+                parts = target.split(".")
+                for k in range(1, len(parts)):
+                    package = ".".join(parts[:k])
+                    inside = importer == package or importer.startswith(package + ".")
+                    if package in MODULES and not inside:
+                        edges.add(package)  # importing a.b.c runs a/b/__init__.py
+                graph[importer] |= {e for e in edges if e != importer}
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    out: list[list[str]] = []
+
+    def connect(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                connect(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            connect(v)
+    return out
+
+
+def _private_uses(path: Path) -> list[tuple[str, str]]:
+    """(module, name) of every private name a file takes from a prs3opt module: imported
+    (``from prs3opt.x import _y``) or reached as an attribute of an imported module
+    (``import prs3opt.x as x; x._y``)."""
+    tree = ast.parse(path.read_text(), str(path))
+    importer = _module_name(path) if path.is_relative_to(PACKAGE) else ""
+    is_package = path.name == "__init__.py"
+    out: list[tuple[str, str]] = []
+    aliases: dict[str, str] = {}
+    for node in _imports(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if _known(alias.name) == alias.name:
+                    aliases[alias.asname or alias.name] = (alias.name if alias.asname
+                                                           else alias.name.split(".")[0])
+            continue
+        for target, name in _targets(node, importer, is_package):
+            if name is None:
+                local = next(a.asname or a.name for a in node.names
+                             if target.endswith("." + a.name))
+                aliases[local] = target
+                if target.rsplit(".", 1)[1].startswith("_"):
+                    out.append((target.rsplit(".", 1)[0], target.rsplit(".", 1)[1]))
+            elif name.startswith("_") and not name.startswith("__") and target != importer:
+                out.append((target, name))
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Attribute):
+            continue
+        chain, value = [node.attr], node.value
+        while isinstance(value, ast.Attribute):
+            chain.append(value.attr)
+            value = value.value
+        if not isinstance(value, ast.Name) or value.id not in aliases:
+            continue
+        dotted = [aliases[value.id], *reversed(chain)]
+        # walk down the dotted name while it names modules; the next part is a module's name
+        mod = dotted[0]
+        for part in dotted[1:]:
+            if f"{mod}.{part}" in MODULES:
+                mod = f"{mod}.{part}"
+                continue
+            if part.startswith("_") and not part.startswith("__") and mod != importer:
+                out.append((mod, part))
+            break
+    return sorted(set(out))
+
+
+def _relative(path: Path) -> str:
+    return path.relative_to(ROOT).as_posix()
+
+
+# ---------------------------------------------------------------------------------------------
+def test_the_parser_sees_every_kind_of_import(tmp_path) -> None:
+    # the helpers themselves, on a module written for the purpose: function-level imports
+    # count, TYPE_CHECKING ones do not, relative imports resolve, private names are caught
+    src = ("from typing import TYPE_CHECKING\n"
+           "if TYPE_CHECKING:\n    from prs3opt.robot import Robot\n"
+           "def f():\n    from prs3opt.verify import _margin\n    import prs3opt.ocp as o\n"
+           "    return o.rows._inf3, o.solve_ocp\n")
+    tree = ast.parse(src)
+    names = [(n.module, [a.name for a in n.names]) for n in _imports(tree)
+             if isinstance(n, ast.ImportFrom)]
+    assert ("prs3opt.robot", ["Robot"]) not in names
+    assert ("prs3opt.verify", ["_margin"]) in names
+    probe = tmp_path / "probe.py"
+    probe.write_text(src)
+    assert _private_uses(probe) == [("prs3opt.ocp.rows", "_inf3"), ("prs3opt.verify", "_margin")]
+    rel = ast.parse("from ..rows import block_bounds\nfrom . import condition\n")
+    nodes = _imports(rel)
+    assert _base(nodes[0], "prs3opt.ocp.transcriptions.bspline", False) == "prs3opt.ocp.rows"
+    assert _targets(nodes[1], "prs3opt.ocp.rows", False) == [("prs3opt.ocp.condition", None)]
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_no_import_cycle() -> None:
+    graph = _graph()
+    for a, b in ALLOWED_EDGES:
+        assert b in graph[a], f"allow-listed edge {a} -> {b} is gone: remove it from the list"
+        graph[a].discard(b)
+    assert _cycles(graph) == []
+
+
+def test_a_package_init_that_reexports_closes_a_cycle_from_outside() -> None:
+    # importing prs3opt.ocp.problem from outside the ocp package runs prs3opt/ocp/__init__.py
+    graph = _graph()
+    assert "prs3opt.ocp" in graph["prs3opt.plan"]
+    assert "prs3opt.ocp.rows" in graph["prs3opt.ocp"]
+    # from inside the package it does not (the package is initialised first)
+    assert "prs3opt.ocp" not in graph["prs3opt.ocp.rows"]
+
+
+@pytest.mark.parametrize("path", sorted(PACKAGE.rglob("*.py")) + sorted(TESTS.glob("*.py")),
+                         ids=_relative)
+def test_no_private_name_from_another_module(path: Path) -> None:
+    rel = _relative(path)
+    uses = [u for u in _private_uses(path) if (rel, *u) not in ALLOWED_PRIVATE]
+    assert uses == [], f"{rel} uses private names of other modules: {uses}"
+
+
+def test_the_private_allow_list_is_still_needed() -> None:
+    for rel, module, name in ALLOWED_PRIVATE:
+        assert (module, name) in _private_uses(ROOT / rel), (rel, module, name)
+
+
+@pytest.mark.parametrize("path", sorted(PACKAGE.rglob("*.py")), ids=_relative)
+def test_no_module_over_800_lines(path: Path) -> None:
+    lines = len(path.read_text().splitlines())
+    if _relative(path) in ALLOWED_LONG:
+        assert lines > MAX_LINES, f"{_relative(path)} is short now: remove it from the list"
+        return
+    assert lines <= MAX_LINES, f"{_relative(path)} has {lines} lines"
+
+
+def test_import_prs3opt_is_light() -> None:
+    code = ("import sys, prs3opt\n"
+            "print(sorted(m for m in ('matplotlib', 'mujoco', 'pandas') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=ROOT)
+    assert out.stdout.strip() == "[]"
