@@ -26,9 +26,10 @@ def _best(fn, repeat: int) -> float:
 
 def main() -> None:
     t0 = time.perf_counter()
-    import prs3opt.model as model_mod
+    import prs3opt.model.cache as model_mod
     from prs3opt.config import load_robot_config
-    from prs3opt.model import compiled_functions, symbolic_model
+    from prs3opt.model.cache import compiled_functions
+    from prs3opt.model.symbolic import symbolic_model
 
     cfg = load_robot_config("paper")
     t1 = time.perf_counter()

@@ -27,11 +27,11 @@ from prs3opt.exceptions import (
     WorkspaceError,
 )
 from prs3opt.experiment import Experiment, load_experiment
-from prs3opt.load import Load
+from prs3opt.model.load import Load
+from prs3opt.model.robot import Robot, load_robot
 from prs3opt.motion import Motion
 from prs3opt.pipeline import RobotPlan, prepare, write_robot_plan
 from prs3opt.plan import Plan, plan_exercise, write_plan
-from prs3opt.robot import Robot, load_robot
 
 #: The installed distribution's version (pyproject.toml).
 __version__ = version("prs3opt")

@@ -93,8 +93,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_workspace(args: argparse.Namespace) -> int:
     """Reachable (alpha, beta) region at a height: workspace.csv, workspace.png."""
     from prs3opt.io import save_figure, write_csv
+    from prs3opt.model.robot import load_robot
     from prs3opt.plotting import plot_workspace
-    from prs3opt.robot import load_robot
     from prs3opt.workspace import workspace_map
 
     robot = load_robot(args.robot)

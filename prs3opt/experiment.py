@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 
 from prs3opt.config import ExerciseConfig, load_exercise_config, load_patient_config
-from prs3opt.load import Load
+from prs3opt.model.load import Load
+from prs3opt.model.robot import InverseKinematics, Robot, SliderMotion, load_robot
 from prs3opt.motion import Motion, MotionSamples
-from prs3opt.robot import InverseKinematics, Robot, SliderMotion, load_robot
 
 __all__ = [
     "KINEMATICS_HEADER",

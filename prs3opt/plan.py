@@ -19,9 +19,9 @@ import numpy as np
 from prs3opt.config import load_patient_config
 from prs3opt.exercise import PlanningExercise, load_exercise
 from prs3opt.io import json_text
-from prs3opt.load import Load
+from prs3opt.model.load import Load
+from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, OcpSolution, check_feasibility, solve_ocp
-from prs3opt.robot import Robot, load_robot
 from prs3opt.verify import Verification, verify
 
 __all__ = ["Plan", "CSV_COLUMNS", "plan_exercise", "write_plan", "build_problem"]

@@ -6,7 +6,7 @@ kinematic tree (slide -> hinge -> link for each leg, the platform as a free body
 MuJoCo's own constraint machinery: the constraint residuals ``efc_pos`` and their Jacobian
 ``efc_J``, the accelerations of the anchor points (``mj_rnePostConstraint`` and
 ``mj_objectAcceleration``), the mass matrix (``mj_fullM``) and the bias forces
-(``qfrc_bias``). No module of the analytic model (:mod:`prs3opt.geometry` and the dynamics) is
+(``qfrc_bias``). No module of the analytic model (:mod:`prs3opt.model.geometry` and the dynamics) is
 used, so the two can be checked against each other.
 
 Conventions are those of MODEL.md: base frame G with z up, rails at phi_i = 0, 120, 240 deg at

@@ -40,11 +40,11 @@ import casadi as ca
 import control as ct
 import numpy as np
 
-from prs3opt.dynamics import LOAD_FIELDS
 from prs3opt.exceptions import ConfigError
 from prs3opt.io import write_json
-from prs3opt.load import Load, ankle_moment
-from prs3opt.robot import Robot
+from prs3opt.model.dynamics import LOAD_FIELDS
+from prs3opt.model.load import Load, ankle_moment
+from prs3opt.model.robot import Robot
 from prs3opt.smoothing import Setpoints
 
 #: Index of the platform-frame moment about x in a load vector.

@@ -60,11 +60,11 @@ from prs3opt.exercise import (
     VerifyOptions,
     load_exercise,
 )
-from prs3opt.load import Load
+from prs3opt.model.load import Load
+from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, time_invariant_load
 from prs3opt.plan import CSV_COLUMNS, Plan, plan_exercise
 from prs3opt.reference import Reference
-from prs3opt.robot import Robot, load_robot
 from prs3opt.units import SUFFIXES, platform_angles, to_deg, to_si
 from prs3opt.verify import Verification, verify
 

@@ -8,9 +8,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from prs3opt.dynamics import LOAD_FIELDS
-from prs3opt.load import Load, ankle_moment
-from prs3opt.robot import Robot
+from prs3opt.model.dynamics import LOAD_FIELDS
+from prs3opt.model.load import Load, ankle_moment
+from prs3opt.model.robot import Robot
 
 __all__ = ["Simulator", "SimulationResult"]
 
@@ -49,7 +49,7 @@ class Simulator:
         chain, dyn = robot.model.chain, robot.model.dynamics
         x = ca.vertcat(chain.q, chain.dq)
         # The ankle's passive moment depends on the state: stiffness and damping are
-        # parameters, and the moment enters the load inside the ODE (prs3opt.load).
+        # parameters, and the moment enters the load inside the ODE (prs3opt.model.load).
         k, d = ca.SX.sym("K", 2), ca.SX.sym("D", 2)
         mx, my = ankle_moment(chain.q, chain.dq, (k[0], k[1]), (d[0], d[1]))
         extra = ca.SX.zeros(dyn.load.numel())

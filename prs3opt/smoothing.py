@@ -43,8 +43,8 @@ from ruckig import (
 from prs3opt.config import Limits
 from prs3opt.exceptions import ConfigError, Prs3Error, VerificationError
 from prs3opt.io import write_csv
-from prs3opt.load import Load
-from prs3opt.robot import Robot
+from prs3opt.model.load import Load
+from prs3opt.model.robot import Robot
 from prs3opt.verify import ABSOLUTE_TOLERANCE, RELATIVE_TOLERANCE
 
 __all__ = [

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from prs3opt.config import Limits
-from prs3opt.robot import Robot
+from prs3opt.model.robot import Robot
 
 __all__ = ["WorkspaceMap", "workspace_map", "free_tilt_radius"]
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from prs3opt.robot import Robot, load_robot
+from prs3opt.model.robot import Robot, load_robot
 
 # MODEL.md, "Parameters of the paper's robot (Table 1 in SI)", typed by hand.
 PAPER = {

@@ -233,13 +233,13 @@ def test_the_parser_sees_every_kind_of_import(tmp_path) -> None:
     # the helpers themselves, on a module written for the purpose: function-level imports
     # count, TYPE_CHECKING ones do not, relative imports resolve, private names are caught
     src = ("from typing import TYPE_CHECKING\n"
-           "if TYPE_CHECKING:\n    from prs3opt.robot import Robot\n"
+           "if TYPE_CHECKING:\n    from prs3opt.model.robot import Robot\n"
            "def f():\n    from prs3opt.verify import _margin\n    import prs3opt.ocp as o\n"
            "    return o.rows._inf3, o.solve_ocp\n")
     tree = ast.parse(src)
     names = [(n.module, [a.name for a in n.names]) for n in _imports(tree)
              if isinstance(n, ast.ImportFrom)]
-    assert ("prs3opt.robot", ["Robot"]) not in names
+    assert ("prs3opt.model.robot", ["Robot"]) not in names
     assert ("prs3opt.verify", ["_margin"]) in names
     probe = tmp_path / "probe.py"
     probe.write_text(src)

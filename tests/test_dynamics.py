@@ -16,10 +16,11 @@ import pytest
 from conftest import PAPER, bodies, d_dt, random_poses
 
 from prs3opt.config import Payload, Wrench
-from prs3opt.dynamics import LOAD_SIZE, lagrange_expression
-from prs3opt.load import Load
-from prs3opt.model import COMPILED, cache_dir, compiled_functions, find_compiler, symbolic_model
-from prs3opt.robot import load_robot
+from prs3opt.model.cache import COMPILED, cache_dir, compiled_functions, find_compiler
+from prs3opt.model.dynamics import LOAD_SIZE, lagrange_expression
+from prs3opt.model.load import Load
+from prs3opt.model.robot import load_robot
+from prs3opt.model.symbolic import symbolic_model
 
 G = PAPER["g"]
 ROBOT_MASS = PAPER["m_N"] + 3 * (PAPER["m_L"] + PAPER["m_h"])  # every body carried by the sliders

@@ -15,10 +15,10 @@ import pytest
 
 from prs3opt.exceptions import InfeasiblePlan
 from prs3opt.exercise import PlanningExercise
+from prs3opt.model.robot import load_robot
 from prs3opt.ocp import PiecewiseCubic
 from prs3opt.plan import CSV_COLUMNS, plan_exercise, write_plan
 from prs3opt.reference import CircumductionReference, RampReference, SineReference
-from prs3opt.robot import load_robot
 from prs3opt.topp import topp
 
 HEADER = ("t,z,alpha,beta,dz,dalpha,dbeta,ddz,ddalpha,ddbeta,x,y,gamma,H1,H2,H3,dH1,dH2,dH3,"

@@ -16,9 +16,9 @@ import pytest
 import prs3opt.ocp as ocp
 from prs3opt.exceptions import InfeasiblePlan
 from prs3opt.exercise import PlanningExercise
+from prs3opt.model.robot import load_robot
 from prs3opt.ocp import condition, screening
 from prs3opt.plan import build_problem, plan_exercise
-from prs3opt.robot import load_robot
 
 #: A tilt about the diagonal to alpha = beta = 0.25 rad and back, starting at rest at home.
 TILT = {"type": "expression", "duration": 2.0, "alpha": "0.25*sin(pi*t/2)**2",

@@ -13,10 +13,10 @@ import pytest
 from prs3opt import ocp
 from prs3opt.exceptions import VerificationError
 from prs3opt.exercise import PlanningExercise
+from prs3opt.model.robot import load_robot
 from prs3opt.ocp import PathTrajectory, PiecewiseCubic, solve
 from prs3opt.ocp.transcriptions.junctions import crossing, junction_rows, junctions_of
 from prs3opt.plan import build_problem, plan_exercise
-from prs3opt.robot import load_robot
 from prs3opt.verify import verify
 
 UP = {"type": "ramp", "duration": 1.0, "to": [0.0, 0.0, 0.1]}

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from prs3opt.exercise import PlanningExercise
+from prs3opt.model.robot import load_robot
 from prs3opt.ocp import PiecewiseCubic, transcription_for
 from prs3opt.ocp.transcriptions.phased import HOLD_INTERVALS, phases_of
 from prs3opt.plan import build_problem, plan_exercise
-from prs3opt.robot import load_robot
 
 RAMP = {"type": "ramp", "duration": 1.0, "to": [0.0, 0.0, 0.1]}
 

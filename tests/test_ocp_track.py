@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from prs3opt.exercise import PlanningExercise
+from prs3opt.model.robot import load_robot
 from prs3opt.plan import plan_exercise
-from prs3opt.robot import load_robot
 
 #: The paper's circle with a fade so that it starts and ends at rest (sine on both axes).
 CIRCLE = {"type": "circumduction", "center": [0.0, 0.0, 0.0], "semi_axes": [0.2, 0.2],

@@ -14,9 +14,9 @@ import pytest
 
 import prs3opt.ocp as ocp
 from prs3opt.exercise import PlanningExercise
+from prs3opt.model.robot import load_robot
 from prs3opt.ocp import screening
 from prs3opt.plan import build_problem, plan_exercise
-from prs3opt.robot import load_robot
 
 CIRCLE = {"type": "expression", "duration": 2.0, "alpha": "0.1*sin(pi*t)",
           "beta": "0.1*cos(pi*t) - 0.1"}

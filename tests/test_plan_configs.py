@@ -66,7 +66,7 @@ def test_repetitions_need_a_closed_reference(tmp_path: Path) -> None:
 
 
 def test_inconsistent_force_override(tmp_path: Path) -> None:
-    from prs3opt.robot import load_robot
+    from prs3opt.model.robot import load_robot
 
     p = _write(tmp_path, "robot: paper\nlimits: {force_min: 10, force_max: 5}\n"
                "reference: {type: hold, duration: 1}\n")
@@ -85,7 +85,7 @@ def test_motion_file_is_read_as_expression_reference(tmp_path: Path) -> None:
 
 
 def test_null_drops_a_limit_but_not_the_stroke(tmp_path: Path) -> None:
-    from prs3opt.robot import load_robot
+    from prs3opt.model.robot import load_robot
 
     p = _write(tmp_path, "robot: paper\nlimits: {slider_jerk: null, stroke_max: null}\n"
                "speed_limit: 0.5\nreference: {type: hold, duration: 1}\n")

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from prs3opt.config import load_patient_config
-from prs3opt.load import Load
+from prs3opt.model.load import Load
+from prs3opt.model.robot import load_robot
 from prs3opt.motion import Motion
-from prs3opt.robot import load_robot
 from prs3opt.servo import (
     design_gains,
     design_servo,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from prs3opt.robot import load_robot
+from prs3opt.model.robot import load_robot
 from prs3opt.simulation import Simulator
 
 

@@ -14,7 +14,7 @@ from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchroniza
 
 from prs3opt.config import load_patient_config
 from prs3opt.exceptions import ConfigError, VerificationError
-from prs3opt.load import Load
+from prs3opt.model.load import Load
 from prs3opt.motion import Motion
 from prs3opt.smoothing import (
     SETPOINT_HEADER,

@@ -9,10 +9,10 @@ import pytest
 
 from prs3opt.cli import main
 from prs3opt.config import Payload, Wrench
-from prs3opt.load import Load
+from prs3opt.model.load import Load
+from prs3opt.model.robot import load_robot
 from prs3opt.motion import Motion
 from prs3opt.prototype import Prototype
-from prs3opt.robot import load_robot
 
 ROOT = Path(__file__).resolve().parents[1]
 TOL = 1e-6

@@ -33,7 +33,7 @@ import casadi as ca
 import numpy as np
 
 if TYPE_CHECKING:
-    from prs3opt.robot import Robot
+    from prs3opt.model.robot import Robot
 
 __all__ = [
     "ROWS",

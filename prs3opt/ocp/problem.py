@@ -29,9 +29,9 @@ from prs3opt.exercise import MODES, OcpOptions
 
 if TYPE_CHECKING:
     from prs3opt.config import Limits
-    from prs3opt.load import Load
+    from prs3opt.model.load import Load
+    from prs3opt.model.robot import Robot
     from prs3opt.reference import Reference
-    from prs3opt.robot import Robot
 
 __all__ = ["OcpProblem", "load_function", "time_invariant_load", "hessian_mode"]
 
@@ -97,8 +97,8 @@ def load_function(problem: OcpProblem) -> ca.Function:
 
     The ankle's passive moment on the foot (and so on the platform it is strapped to) is
     ``-(K (alpha, beta) + D (dalpha, dbeta))`` about the platform's x and y axes
-    (:func:`prs3opt.load.ankle_moment`), the same the numeric model uses everywhere
-    (:meth:`prs3opt.load.Load.function`).
+    (:func:`prs3opt.model.load.ankle_moment`), the same the numeric model uses everywhere
+    (:meth:`prs3opt.model.load.Load.function`).
     """
     return problem.load.function()
 

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from prs3opt.model import cache_dir, find_compiler
+from prs3opt.model.cache import cache_dir, find_compiler
 from prs3opt.ocp import condition
 from prs3opt.ocp.problem import hessian_mode, load_function, time_invariant_load
 from prs3opt.ocp.trajectories import flow

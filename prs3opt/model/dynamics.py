@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from prs3opt.geometry import Chain
+from prs3opt.model.geometry import Chain
 
 __all__ = ["LOAD_FIELDS", "LOAD_SIZE", "Dynamics", "build_dynamics", "lagrange_expression"]
 
@@ -84,7 +84,7 @@ def build_dynamics(
     Parameters
     ----------
     chain : Chain
-        Symbolic kinematics from :func:`prs3opt.geometry.build_chain`.
+        Symbolic kinematics from :func:`prs3opt.model.geometry.build_chain`.
     platform_mass, link_mass, slider_mass : float
         m_N, m_L, m_h, kg.
     link_inertia : float

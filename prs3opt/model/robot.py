@@ -9,10 +9,11 @@ import casadi as ca
 import numpy as np
 
 from prs3opt.config import Limits, RobotConfig, load_robot_config
-from prs3opt.dynamics import LOAD_SIZE
 from prs3opt.exceptions import KinematicsError, Prs3Error, WorkspaceError
-from prs3opt.load import Load
-from prs3opt.model import SymbolicModel, compiled_functions, symbolic_model
+from prs3opt.model.cache import compiled_functions
+from prs3opt.model.dynamics import LOAD_SIZE
+from prs3opt.model.load import Load
+from prs3opt.model.symbolic import SymbolicModel, symbolic_model
 
 __all__ = ["Robot", "load_robot", "InverseKinematics", "ForwardKinematics", "SliderMotion"]
 
@@ -270,7 +271,7 @@ class Robot:
                          compiled: bool | None = None) -> np.ndarray:
         """Actuator forces F (N, 3), N, for a motion; q, dq, ddq (N, 3) ordered (z, alpha, beta).
 
-        ``load`` is a patient :class:`~prs3opt.load.Load` (None: no load); ``t`` (N,) gives
+        ``load`` is a patient :class:`~prs3opt.model.load.Load` (None: no load); ``t`` (N,) gives
         the times at which a time-varying wrench is evaluated, s.
         """
         q = _rows(q, 3)

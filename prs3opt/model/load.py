@@ -8,8 +8,8 @@ import casadi as ca
 import numpy as np
 
 from prs3opt.config import PatientConfig, Payload, Wrench
-from prs3opt.dynamics import LOAD_FIELDS, LOAD_SIZE
 from prs3opt.expressions import to_casadi
+from prs3opt.model.dynamics import LOAD_FIELDS, LOAD_SIZE
 
 __all__ = ["Load", "ankle_moment"]
 
