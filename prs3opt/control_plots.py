@@ -18,7 +18,7 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from prs3opt.servo import ServoDesign, Tracking  # noqa: E402
-from prs3opt.smoothing import SafeStop, Setpoints  # noqa: E402
+from prs3opt.stream import SafeStop, Setpoints  # noqa: E402
 
 __all__ = [
     "plot_setpoints",

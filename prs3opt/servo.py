@@ -45,7 +45,7 @@ from prs3opt.io import write_json
 from prs3opt.model.dynamics import LOAD_FIELDS
 from prs3opt.model.load import Load, ankle_moment
 from prs3opt.model.robot import Robot
-from prs3opt.smoothing import Setpoints
+from prs3opt.stream import Setpoints
 
 #: Index of the platform-frame moment about x in a load vector.
 _ANKLE = LOAD_FIELDS.index("moment_platform_x")

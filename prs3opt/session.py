@@ -766,7 +766,7 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
     from tqdm import tqdm
 
     from prs3opt.exceptions import InfeasiblePlan
-    from prs3opt.smoothing import safe_stop_envelope, smooth_setpoints
+    from prs3opt.stream import safe_stop_envelope, smooth_setpoints
 
     t_start = time.perf_counter()
     session = source if isinstance(source, SessionConfig) else load_session(source)
@@ -919,7 +919,7 @@ def write_session_plan(sp: SessionPlan, out_dir: str | Path, *, figures: bool = 
     """
     from prs3opt.io import write_text
     from prs3opt.report import render_outputs
-    from prs3opt.smoothing import write_setpoints
+    from prs3opt.stream import write_setpoints
 
     out = Path(out_dir)
     rep = sp.report()

@@ -45,7 +45,6 @@ ALLOWED_PRIVATE = {
 ALLOWED_LONG = {
     "prs3opt/session.py",  # 950 lines (input hardening's branch)
     # split by this branch's next commits (stream/ and oracles/ packages):
-    "prs3opt/smoothing.py",
     "prs3opt/prototype.py",
 }
 

@@ -28,7 +28,7 @@ from prs3opt.servo import (
     simulate_servo,
     write_servo,
 )
-from prs3opt.smoothing import smooth_setpoints
+from prs3opt.stream import smooth_setpoints
 
 DT = 1e-3
 PM_TARGET, GM_TARGET = 45.0, 6.0

@@ -16,7 +16,7 @@ from prs3opt.config import load_patient_config
 from prs3opt.exceptions import ConfigError, VerificationError
 from prs3opt.model.load import Load
 from prs3opt.motion import Motion
-from prs3opt.smoothing import (
+from prs3opt.stream import (
     SETPOINT_HEADER,
     resample,
     safe_stop,
