@@ -58,7 +58,7 @@ def main() -> None:
     if compiled is not None:
         rows.append(("compiled C (batch driver)", _best(cc, 200) / n * 1e6))
     try:
-        from prs3opt.prototype import Prototype
+        from prs3opt.oracles.prototype import Prototype
 
         proto = Prototype(cfg)
 

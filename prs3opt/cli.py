@@ -120,8 +120,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
     """Model against the MuJoCo virtual prototype: validation.csv and validation.png."""
     from prs3opt.experiment import load_experiment
     from prs3opt.io import save_figure, write_csv
+    from prs3opt.oracles.prototype import Prototype
     from prs3opt.plotting import plot_validation
-    from prs3opt.prototype import Prototype
 
     e = load_experiment(args.exercise)
     model = e.forces()
@@ -157,7 +157,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 def cmd_export_mjcf(args: argparse.Namespace) -> int:
     """Write the virtual prototype as an MJCF file for MuJoCo's viewer."""
     from prs3opt.config import load_patient_config, load_robot_config
-    from prs3opt.prototype import export_mjcf
+    from prs3opt.oracles.mjcf import export_mjcf
 
     cfg = load_robot_config(args.robot)
     payload = None if args.patient is None else load_patient_config(args.patient).payload

@@ -44,8 +44,6 @@ ALLOWED_PRIVATE = {
 #: Files allowed over MAX_LINES for now.
 ALLOWED_LONG = {
     "prs3opt/session.py",  # 950 lines (input hardening's branch)
-    # split by this branch's next commits (stream/ and oracles/ packages):
-    "prs3opt/prototype.py",
 }
 
 

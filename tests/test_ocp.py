@@ -2,7 +2,7 @@
 
 No expected number here is produced by the code under test: limits are set from a first
 plan and the second plan is checked against them with the independent dense check; the
-time-optimal duration is checked against prs3opt.topp (reachability analysis, NumPy only).
+time-optimal duration is checked against prs3opt.oracles.topp (reachability analysis, NumPy only).
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ from prs3opt.exceptions import InfeasiblePlan
 from prs3opt.exercise import PlanningExercise
 from prs3opt.model.robot import load_robot
 from prs3opt.ocp import PiecewiseCubic
+from prs3opt.oracles.topp import topp
 from prs3opt.plan import CSV_COLUMNS, plan_exercise, write_plan
 from prs3opt.reference import CircumductionReference, RampReference, SineReference
-from prs3opt.topp import topp
 
 HEADER = ("t,z,alpha,beta,dz,dalpha,dbeta,ddz,ddalpha,ddbeta,x,y,gamma,H1,H2,H3,dH1,dH2,dH3,"
           "ddH1,ddH2,ddH3,F1,F2,F3")

@@ -1,4 +1,4 @@
-"""Tests of the MuJoCo virtual prototype in prs3opt.prototype.
+"""Tests of the MuJoCo virtual prototype in prs3opt.oracles.prototype.
 
 Expected values come from the geometry of MODEL.md derived by hand here (closed-form parasitic
 motion, slider heights, static equilibrium), from finite differences of the prototype's own
@@ -17,14 +17,9 @@ from numpy.testing import assert_allclose
 
 from prs3opt.config import Payload, Wrench, load_robot_config
 from prs3opt.exceptions import KinematicsError
-from prs3opt.prototype import (
-    NEWTON_TOLERANCE,
-    Prototype,
-    build_mjcf,
-    euler_xyz,
-    export_mjcf,
-    quat_xyz,
-)
+from prs3opt.oracles.mjcf import build_mjcf, export_mjcf
+from prs3opt.oracles.prototype import NEWTON_TOLERANCE, Prototype
+from prs3opt.oracles.rotations import euler_xyz, quat_xyz
 
 G = 9.81
 R_PLAT, R_BASE, LENGTH = 0.150, 0.250, 0.250

@@ -12,7 +12,7 @@ from prs3opt.config import Payload, Wrench
 from prs3opt.model.load import Load
 from prs3opt.model.robot import load_robot
 from prs3opt.motion import Motion
-from prs3opt.prototype import Prototype
+from prs3opt.oracles.prototype import Prototype
 
 ROOT = Path(__file__).resolve().parents[1]
 TOL = 1e-6

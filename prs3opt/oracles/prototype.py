@@ -1,12 +1,12 @@
 """A MuJoCo virtual prototype of the 3-PRS robot, independent of the analytic model.
 
 The prototype plays the role ADAMS plays in the source paper: the robot is modelled as a
-kinematic tree (slide -> hinge -> link for each leg, the platform as a free body) closed by three
-``connect`` equality constraints at the spherical joints. Everything kinematic comes from
-MuJoCo's own constraint machinery: the constraint residuals ``efc_pos`` and their Jacobian
-``efc_J``, the accelerations of the anchor points (``mj_rnePostConstraint`` and
-``mj_objectAcceleration``), the mass matrix (``mj_fullM``) and the bias forces
-(``qfrc_bias``). No module of the analytic model (:mod:`prs3opt.model.geometry` and the dynamics) is
+kinematic tree (slide -> hinge -> link for each leg, the platform as a free body) closed by
+three ``connect`` equality constraints at the spherical joints (:mod:`prs3opt.oracles.mjcf`).
+Everything kinematic comes from MuJoCo's own constraint machinery: the constraint residuals
+``efc_pos`` and their Jacobian ``efc_J``, the accelerations of the anchor points
+(``mj_rnePostConstraint`` and ``mj_objectAcceleration``), the mass matrix (``mj_fullM``) and
+the bias forces (``qfrc_bias``). No module of the analytic model (:mod:`prs3opt.model`) is
 used, so the two can be checked against each other.
 
 Conventions are those of MODEL.md: base frame G with z up, rails at phi_i = 0, 120, 240 deg at
@@ -25,9 +25,6 @@ from __future__ import annotations
 import copy
 import functools
 import math
-import xml.etree.ElementTree as ET
-from dataclasses import dataclass
-from pathlib import Path
 
 import casadi as ca
 import mujoco
@@ -37,468 +34,30 @@ from numpy.typing import ArrayLike, NDArray
 from prs3opt.config import Payload, RobotConfig, Wrench
 from prs3opt.exceptions import KinematicsError, Prs3Error
 from prs3opt.expressions import to_casadi
-from prs3opt.io import write_text
+from prs3opt.oracles.mjcf import SOLIMP, build_mjcf, home_qpos
+from prs3opt.oracles.results import (
+    MotionSolution,
+    PoseSolution,
+    PrototypeResult,
+    SimulationResult,
+)
+from prs3opt.oracles.rotations import (
+    euler_rate_columns,
+    euler_rate_derivative,
+    euler_rates,
+    euler_xyz,
+    quat_xyz,
+)
 
-__all__ = [
-    "RAIL_ANGLES",
-    "NEWTON_TOLERANCE",
-    "build_mjcf",
-    "export_mjcf",
-    "quat_xyz",
-    "euler_xyz",
-    "PoseSolution",
-    "MotionSolution",
-    "PrototypeResult",
-    "SimulationResult",
-    "Prototype",
-]
-
-#: Rail angles phi_i about z, rad.
-RAIL_ANGLES = np.deg2rad([0.0, 120.0, 240.0])
+__all__ = ["NEWTON_TOLERANCE", "Prototype"]
 
 #: Largest connect-constraint residual (any component, m) accepted by :meth:`Prototype.solve_pose`.
 NEWTON_TOLERANCE = 1e-13
 
 _MAX_NEWTON_ITERATIONS = 40
 _MAX_NEWTON_STEP = 0.2  # largest Newton update of any unknown (m or rad); longer steps are scaled
-_SMALL_INERTIA = 1e-3  # inertia of a link about its own long axis, and of a slider, relative to J_L
-_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)  # near-rigid equality impedance for simulation
 
 FloatArray = NDArray[np.float64]
-
-
-# --------------------------------------------------------------------------------------------
-# MJCF
-# --------------------------------------------------------------------------------------------
-
-
-def _num(*values: float) -> str:
-    """Numbers as MJCF text, at full double precision."""
-    return " ".join(repr(float(v)) for v in values)
-
-
-def _sub(parent: ET.Element, tag: str, **attrs: str) -> ET.Element:
-    return ET.SubElement(parent, tag, attrs)
-
-
-def _header(root: ET.Element, robot: RobotConfig) -> None:
-    """Compiler, options and defaults: no contacts, damping, armature, friction or limits."""
-    _sub(root, "compiler", angle="radian", inertiafromgeom="false", autolimits="true")
-    option = _sub(
-        root,
-        "option",
-        timestep="0.0001",
-        gravity=_num(0.0, 0.0, -robot.gravity),
-        integrator="RK4",
-        jacobian="dense",
-        cone="pyramidal",
-    )
-    _sub(option, "flag", contact="disable", energy="enable")
-    default = _sub(root, "default")
-    _sub(default, "geom", contype="0", conaffinity="0", density="0", group="1")
-    _sub(
-        default,
-        "joint",
-        damping="0",
-        armature="0",
-        frictionloss="0",
-        stiffness="0",
-        limited="false",
-    )
-    _sub(default, "equality", solref="0.0002 1", solimp=_num(*_SOLIMP))
-    _sub(default, "motor", gear="1", ctrllimited="false", forcelimited="false")
-    _sub(default, "site", group="2", size=_num(0.004))
-
-
-def _leg(world: ET.Element, robot: RobotConfig, i: int, phi: float) -> None:
-    """Rail geom, slider body with its slide joint, link body with its hinge and tip site."""
-    g, m, j_link = robot.geometry, robot.masses, robot.inertias.link
-    big_r, length = g.base_radius, g.link_length
-    c, s = math.cos(phi), math.sin(phi)
-    top = 1.6 * length
-    _sub(
-        world,
-        "geom",
-        name=f"rail{i}",
-        type="capsule",
-        size=_num(0.012 * length),
-        fromto=_num(big_r * c, big_r * s, -0.5 * length, big_r * c, big_r * s, top),
-        rgba="0.6 0.6 0.6 1",
-    )
-    # Body frame at M_i, rotated by phi about z: local x = e_r, local y = u_i, local z = e_z.
-    slider = _sub(
-        world,
-        "body",
-        name=f"slider{i}",
-        pos=_num(big_r * c, big_r * s, 0.0),
-        quat=_num(math.cos(phi / 2), 0.0, 0.0, math.sin(phi / 2)),
-    )
-    _sub(slider, "joint", name=f"slide{i}", type="slide", axis="0 0 1")
-    small = _SMALL_INERTIA * j_link
-    # The slider only translates: its rotational inertia never enters.
-    _sub(
-        slider, "inertial", pos="0 0 0", mass=_num(m.slider), diaginertia=_num(small, small, small)
-    )
-    _sub(
-        slider,
-        "geom",
-        name=f"slider{i}",
-        type="box",
-        size=_num(*(0.1 * length * np.ones(3))),
-        rgba="0.2 0.4 0.8 1",
-    )
-    link = _sub(slider, "body", name=f"link{i}")
-    # Positive theta turns the link from straight down (-e_z) towards -e_r, about +u_i.
-    _sub(link, "joint", name=f"hinge{i}", type="hinge", axis="0 1 0")
-    # Principal axes: x (radial, across the link), y = u_i (the hinge axis), z (along the link).
-    # Only the moment about u_i enters the dynamics: the link's angular velocity is along u_i.
-    _sub(
-        link,
-        "inertial",
-        pos=_num(0.0, 0.0, -length / 2),
-        mass=_num(m.link),
-        diaginertia=_num(j_link, j_link, small),
-    )
-    _sub(
-        link,
-        "geom",
-        name=f"link{i}",
-        type="capsule",
-        size=_num(0.02 * length),
-        fromto=_num(0.0, 0.0, 0.0, 0.0, 0.0, -length),
-        rgba="0.8 0.5 0.2 1",
-    )
-    _sub(link, "site", name=f"tip{i}", pos=_num(0.0, 0.0, -length))
-
-
-def _platform(world: ET.Element, robot: RobotConfig, payload: Payload | None) -> None:
-    """Free platform body at the home pose, its joint sites and the optional payload."""
-    r = robot.geometry.platform_radius
-    body = _sub(world, "body", name="platform", pos="0 0 0")
-    _sub(body, "freejoint", name="platform")
-    _sub(
-        body,
-        "inertial",
-        pos="0 0 0",
-        mass=_num(robot.masses.platform),
-        diaginertia=_num(*robot.inertias.platform),
-    )
-    _sub(
-        body,
-        "geom",
-        name="platform",
-        type="cylinder",
-        size=_num(1.1 * r, 0.01 * r),
-        rgba="0.3 0.7 0.3 1",
-    )
-    for i, phi in enumerate(RAIL_ANGLES, start=1):
-        _sub(body, "site", name=f"anchor{i}", pos=_num(r * math.cos(phi), r * math.sin(phi), 0.0))
-    if payload is not None:
-        inertia = np.asarray(payload.inertia_matrix(), dtype=float)
-        full = (
-            inertia[0, 0],
-            inertia[1, 1],
-            inertia[2, 2],
-            inertia[0, 1],
-            inertia[0, 2],
-            inertia[1, 2],
-        )
-        child = _sub(body, "body", name="payload", pos=_num(*payload.centroid))
-        _sub(child, "inertial", pos="0 0 0", mass=_num(payload.mass), fullinertia=_num(*full))
-        _sub(
-            child,
-            "geom",
-            name="payload",
-            type="sphere",
-            size=_num(0.25 * r),
-            rgba="0.8 0.3 0.3 0.6",
-        )
-
-
-def _home_qpos(robot: RobotConfig) -> list[float]:
-    """qpos of the assembled home pose (z = alpha = beta = 0)."""
-    g = robot.geometry
-    sin_t = (g.base_radius - g.platform_radius) / g.link_length
-    h = math.sqrt(g.link_length**2 - (g.base_radius - g.platform_radius) ** 2)
-    return [h, math.asin(sin_t)] * 3 + [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
-
-
-def build_mjcf(robot: RobotConfig, payload: Payload | None = None) -> str:
-    """Build the MJCF model of the robot as a tree closed by three ``connect`` constraints.
-
-    Parameters
-    ----------
-    robot : RobotConfig
-        Geometry (m), masses (kg), inertias (kg m^2) and gravity (m/s^2).
-    payload : Payload, optional
-        A rigid body fixed on the platform (child body ``payload``).
-
-    Returns
-    -------
-    str
-        The MJCF text. Bodies ``slider{i}`` (slide joint ``slide{i}``, qpos = H_i, m),
-        ``link{i}`` (hinge ``hinge{i}`` about u_i, qpos = theta_i, rad), ``platform`` (free joint
-        ``platform``) and optionally ``payload``; sites ``tip{i}`` (N_i on the link) and
-        ``anchor{i}`` (N_i on the platform); equality constraints ``joint{i}`` (``connect``,
-        site1 = ``tip{i}``, site2 = ``anchor{i}``); actuators ``actuator{i}`` (``motor`` on
-        ``slide{i}``, gear 1, force along +e_z, N); keyframe ``home`` (the assembled home pose).
-        Masses and inertias come from explicit ``<inertial>`` elements only; geoms are visual
-        (no mass, no contacts).
-    """
-    root = ET.Element("mujoco", model=f"prs3-prototype-{robot.name}")
-    _header(root, robot)
-    world = _sub(root, "worldbody")
-    _sub(
-        world,
-        "light",
-        name="top",
-        pos=_num(0.0, 0.0, 3.0 * robot.geometry.link_length),
-        dir="0 0 -1",
-        directional="true",
-    )
-    _sub(
-        world,
-        "geom",
-        name="base",
-        type="cylinder",
-        size=_num(1.2 * robot.geometry.base_radius, 0.005),
-        pos=_num(0.0, 0.0, -0.5 * robot.geometry.link_length),
-        rgba="0.9 0.9 0.9 1",
-    )
-    for i, phi in enumerate(RAIL_ANGLES, start=1):
-        _leg(world, robot, i, float(phi))
-    _platform(world, robot, payload)
-    equality = _sub(root, "equality")
-    actuator = _sub(root, "actuator")
-    for i in range(1, 4):
-        _sub(equality, "connect", name=f"joint{i}", site1=f"tip{i}", site2=f"anchor{i}")
-        _sub(actuator, "motor", name=f"actuator{i}", joint=f"slide{i}")
-    keyframe = _sub(root, "keyframe")
-    _sub(keyframe, "key", name="home", qpos=_num(*_home_qpos(robot)))
-    ET.indent(root)
-    return ET.tostring(root, encoding="unicode") + "\n"
-
-
-def export_mjcf(robot: RobotConfig, path: str | Path, payload: Payload | None = None) -> Path:
-    """Write the MJCF model to a file atomically (temporary file, then ``os.replace``).
-
-    Parameters
-    ----------
-    robot : RobotConfig
-        The robot.
-    path : str or Path
-        Destination file; missing folders are created.
-    payload : Payload, optional
-        A rigid body fixed on the platform.
-
-    Returns
-    -------
-    Path
-        The written file.
-
-    Raises
-    ------
-    Prs3Error
-        If the file cannot be written.
-    """
-    target = Path(path)
-    text = build_mjcf(robot, payload)
-    try:
-        write_text(target, text)
-    except OSError as exc:
-        raise Prs3Error(f"{target}: cannot write the MJCF model: {exc.strerror}") from None
-    return target
-
-
-# --------------------------------------------------------------------------------------------
-# Rotations
-# --------------------------------------------------------------------------------------------
-
-
-def quat_xyz(alpha: ArrayLike, beta: ArrayLike, gamma: ArrayLike) -> FloatArray:
-    """Unit quaternion (w, x, y, z) of R = Rx(alpha) Ry(beta) Rz(gamma).
-
-    Parameters
-    ----------
-    alpha, beta, gamma : array_like
-        Angles, rad (broadcast together).
-
-    Returns
-    -------
-    ndarray
-        Shape ``broadcast_shape + (4,)``, MuJoCo's quaternion order.
-    """
-    a, b, g = (0.5 * np.asarray(v, dtype=float) for v in (alpha, beta, gamma))
-    ca_, sa, cb, sb, cg, sg = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(g), np.sin(g)
-    # qx(a) * qy(b) = (ca cb, sa cb, ca sb, sa sb); then times qz(g) = (cg, 0, 0, sg).
-    w0, x0, y0, z0 = ca_ * cb, sa * cb, ca_ * sb, sa * sb
-    return np.stack(
-        [w0 * cg - z0 * sg, x0 * cg + y0 * sg, y0 * cg - x0 * sg, z0 * cg + w0 * sg], axis=-1
-    )
-
-
-def _euler_rates(alpha: float, beta: float, omega_world: FloatArray) -> FloatArray:
-    """(dalpha, dbeta, dgamma) from the world angular velocity of R = Rx Ry Rz:
-    omega = e_x dalpha + Rx e_y dbeta + Rx Ry e_z dgamma."""
-    ca_, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
-    cols = np.array([[1.0, 0.0, sb], [0.0, ca_, -sa * cb], [0.0, sa, ca_ * cb]])
-    return np.linalg.solve(cols, omega_world)
-
-
-def euler_xyz(quat: ArrayLike) -> FloatArray:
-    """Angles (alpha, beta, gamma) of R = Rx(alpha) Ry(beta) Rz(gamma) from quaternions.
-
-    Parameters
-    ----------
-    quat : array_like
-        Quaternions (w, x, y, z), shape ``(..., 4)``; need not be normalized.
-
-    Returns
-    -------
-    ndarray
-        Shape ``(..., 3)``, rad; beta in [-pi/2, pi/2].
-    """
-    q = np.asarray(quat, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    r00 = 1 - 2 * (y * y + z * z)
-    r01 = 2 * (x * y - w * z)
-    r02 = 2 * (x * z + w * y)
-    r12 = 2 * (y * z - w * x)
-    r22 = 1 - 2 * (x * x + y * y)
-    beta = np.arcsin(np.clip(r02, -1.0, 1.0))
-    return np.stack([np.arctan2(-r12, r22), beta, np.arctan2(-r01, r00)], axis=-1)
-
-
-def _euler_rate_columns(beta: float, gamma: float) -> FloatArray:
-    """Columns of E with omega_D = E (dalpha, dbeta, dgamma); 3x3."""
-    cb, sb, cg, sg = math.cos(beta), math.sin(beta), math.cos(gamma), math.sin(gamma)
-    return np.array([[cb * cg, sg, 0.0], [-cb * sg, cg, 0.0], [sb, 0.0, 1.0]])
-
-
-def _euler_rate_derivative(beta: float, gamma: float, rates: FloatArray) -> FloatArray:
-    """(dE/dt) (dalpha, dbeta, dgamma), rad/s^2, with E of :func:`_euler_rate_columns`."""
-    da, db, dg = rates
-    cb, sb, cg, sg = math.cos(beta), math.sin(beta), math.cos(gamma), math.sin(gamma)
-    dc1 = np.array([-sb * cg * db - cb * sg * dg, sb * sg * db - cb * cg * dg, cb * db])
-    dc2 = np.array([cg * dg, -sg * dg, 0.0])
-    return da * dc1 + db * dc2
-
-
-# --------------------------------------------------------------------------------------------
-# Results
-# --------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, eq=False)
-class PoseSolution:
-    """Joint configuration of the tree for N platform poses.
-
-    Attributes
-    ----------
-    qpos : ndarray, (N, nq)
-        MuJoCo generalized positions.
-    H : ndarray, (N, 3)
-        Slider heights H_i, m.
-    theta : ndarray, (N, 3)
-        Link angles theta_i, rad.
-    parasitic : ndarray, (N, 3)
-        Parasitic motions (x, y, gamma) of the platform: m, m, rad.
-    residual : ndarray, (N,)
-        Largest connect-constraint residual component at the solution, m.
-    """
-
-    qpos: FloatArray
-    H: FloatArray
-    theta: FloatArray
-    parasitic: FloatArray
-    residual: FloatArray
-
-
-@dataclass(frozen=True, eq=False)
-class MotionSolution(PoseSolution):
-    """Positions, velocities and accelerations of the tree along a platform motion.
-
-    Attributes
-    ----------
-    qvel, qacc : ndarray, (N, nv)
-        MuJoCo generalized velocities and accelerations (free joint: linear in G, angular in D).
-    dH, ddH : ndarray, (N, 3)
-        Slider velocities (m/s) and accelerations (m/s^2).
-    dtheta, ddtheta : ndarray, (N, 3)
-        Link angular rates (rad/s) and accelerations (rad/s^2).
-    dparasitic, ddparasitic : ndarray, (N, 3)
-        Rates and second derivatives of (x, y, gamma): m/s, m/s, rad/s and m/s^2, m/s^2, rad/s^2.
-    """
-
-    qvel: FloatArray
-    qacc: FloatArray
-    dH: FloatArray
-    ddH: FloatArray
-    dtheta: FloatArray
-    ddtheta: FloatArray
-    dparasitic: FloatArray
-    ddparasitic: FloatArray
-
-
-@dataclass(frozen=True, eq=False)
-class PrototypeResult(MotionSolution):
-    """Inverse dynamics of the prototype along a motion (the exact rigid solution).
-
-    Attributes
-    ----------
-    t : ndarray, (N,)
-        Sample times, s.
-    force : ndarray, (N, 3)
-        Actuator forces F_i on the sliders along +e_z, N.
-    reaction : ndarray, (N, 9)
-        Spherical-joint reactions: columns 3(i-1) .. 3(i-1)+2 hold the force the platform applies
-        on link i at N_i, in G, N (the link applies the opposite force on the platform).
-    qfrc_ext : ndarray, (N, nv)
-        Generalized force of the external wrench, N or N m.
-    """
-
-    t: FloatArray
-    force: FloatArray
-    reaction: FloatArray
-    qfrc_ext: FloatArray
-
-
-@dataclass(frozen=True, eq=False)
-class SimulationResult:
-    """A forward simulation of the prototype, sampled at the requested times.
-
-    Attributes
-    ----------
-    t : ndarray, (N,)
-        Sample times, s.
-    q : ndarray, (N, 3)
-        Simulated platform pose (z, alpha, beta): m, rad, rad.
-    parasitic : ndarray, (N, 3)
-        Simulated (x, y, gamma): m, m, rad.
-    qpos, qvel : ndarray, (N, nq) and (N, nv)
-        Simulated MuJoCo state.
-    violation : ndarray, (N,)
-        Largest distance between the two points of a spherical joint, m.
-    timestep : float
-        Largest integration step used, s.
-    steps : int
-        Number of integration steps.
-    """
-
-    t: FloatArray
-    q: FloatArray
-    parasitic: FloatArray
-    qpos: FloatArray
-    qvel: FloatArray
-    violation: FloatArray
-    timestep: float
-    steps: int
-
-
-# --------------------------------------------------------------------------------------------
-# Helpers
-# --------------------------------------------------------------------------------------------
 
 
 def _samples(values: ArrayLike | None, n: int, name: str, width: int) -> FloatArray:
@@ -532,11 +91,6 @@ def _wrench_samples(wrench: Wrench, t: FloatArray) -> tuple[FloatArray, FloatArr
     fun = _wrench_function(wrench)
     values = np.array(fun.map(t.size)(t.reshape(1, -1)), dtype=float).reshape(6, t.size)
     return values[:3].T, values[3:].T
-
-
-# --------------------------------------------------------------------------------------------
-# The prototype
-# --------------------------------------------------------------------------------------------
 
 
 class Prototype:
@@ -601,7 +155,7 @@ class Prototype:
     def _actuation_matrix(self) -> FloatArray:
         """B (nv, 3): generalized force of unit actuator forces, from MuJoCo's transmission."""
         m, d = self.model, self.data
-        d.qpos[:] = _home_qpos(self.robot)
+        d.qpos[:] = home_qpos(self.robot)
         d.qvel[:] = 0.0
         mujoco.mj_fwdPosition(m, d)
         if d.nefc != 9 or np.any(d.efc_type != mujoco.mjtConstraint.mjCNSTR_EQUALITY):
@@ -648,8 +202,8 @@ class Prototype:
                 break
             try:
                 step = np.linalg.solve(jac[:, self._unknown_dof], -res)
-            except np.linalg.LinAlgError:
-                raise KinematicsError(f"{where}: singular constraint Jacobian") from None
+            except np.linalg.LinAlgError as exc:
+                raise KinematicsError(f"{where}: singular constraint Jacobian") from exc
             longest = float(np.max(np.abs(step)))
             u += step if longest <= _MAX_NEWTON_STEP else step * (_MAX_NEWTON_STEP / longest)
         raise KinematicsError(
@@ -693,14 +247,14 @@ class Prototype:
         velocity-product term, which needs dgamma (pass 0 for the velocity stage).
         """
         fd = self._free_dof
-        e = _euler_rate_columns(euler[1], euler[2])
+        e = euler_rate_columns(euler[1], euler[2])
         qvel = np.zeros(self.model.nv)
         qacc = np.zeros(self.model.nv)
         qvel[fd + 2] = dq[0]
         qvel[fd + 3 : fd + 6] = e[:, :2] @ dq[1:]
         rates = np.array([dq[1], dq[2], dgamma])
         qacc[fd + 2] = ddq[0]
-        qacc[fd + 3 : fd + 6] = e[:, :2] @ ddq[1:] + _euler_rate_derivative(
+        qacc[fd + 3 : fd + 6] = e[:, :2] @ ddq[1:] + euler_rate_derivative(
             euler[1], euler[2], rates
         )
         return qvel, qacc
@@ -1035,7 +589,7 @@ class Prototype:
         m = copy.deepcopy(self.model)
         m.opt.integrator = kinds[integrator]
         m.eq_solref[:] = (2.0 * timestep, 1.0)
-        m.eq_solimp[:] = _SOLIMP
+        m.eq_solimp[:] = SOLIMP
         d = mujoco.MjData(m)
         d.qpos[:], d.qvel[:], d.time = start.qpos[0], start.qvel[0], tt[0]
         qpos, qvel = np.zeros((tt.size, m.nq)), np.zeros((tt.size, m.nv))
@@ -1106,7 +660,7 @@ class Prototype:
         if ankle is not None:
             fa, fd = self._free_qpos, self._free_dof
             a, b, _g = euler_xyz(d.qpos[fa + 3: fa + 7])
-            rates = _euler_rates(a, b, rot @ d.qvel[fd + 3: fd + 6])
+            rates = euler_rates(a, b, rot @ d.qvel[fd + 3: fd + 6])
             (kx, ky), (dx, dy) = ankle
             moment = np.array([-(kx * a + dx * rates[0]), -(ky * b + dy * rates[1]), 0.0])
             torque = torque + rot @ moment
