@@ -1,5 +1,6 @@
-"""The package's shape: no import cycles, no private names across modules, small modules, a
-light ``import prs3opt``.
+"""The package's shape: no import cycles, imports that only go down the layers of
+docs/architecture.md, no private names across modules, small modules, a light
+``import prs3opt``.
 
 Every module under prs3opt/ (and every test file, for private names) is parsed with ``ast``;
 function-level imports count, imports under ``if TYPE_CHECKING:`` (types only) do not.
@@ -36,6 +37,12 @@ ALLOWED_EDGES = {
     # result types: the output writer's branch moves the drawing out of servo.
     ("prs3opt.servo", "prs3opt.control_plots"),
 }
+#: Imports up the layers (importer, imported) allowed for now.
+ALLOWED_UPWARD = {
+    # report renders, it should not write a plan: the output writer's branch takes
+    # write_robot_plan out of report.
+    ("prs3opt.report", "prs3opt.pipeline"),
+}
 #: (file relative to the project, imported module, private name) allowed for now.
 ALLOWED_PRIVATE = {
     # programme formats its errors with session's helper (input hardening's branch).
@@ -45,6 +52,24 @@ ALLOWED_PRIVATE = {
 ALLOWED_LONG = {
     "prs3opt/session.py",  # 950 lines (input hardening's branch)
 }
+
+
+#: The layers of docs/architecture.md, lowest first: a module imports only from its own layer
+#: and the layers below. A name covers a module and, for a package, all its modules.
+LAYERS = (
+    ("foundation", ("prs3opt.exceptions", "prs3opt.expressions", "prs3opt.io", "prs3opt.units",
+                    "prs3opt.config", "prs3opt.reference", "prs3opt.exercise")),
+    ("model", ("prs3opt.model", "prs3opt.motion", "prs3opt.verify")),
+    ("planning", ("prs3opt.ocp", "prs3opt.stream", "prs3opt.oracles", "prs3opt.simulation",
+                  "prs3opt.workspace", "prs3opt.experiment")),
+    ("plans and servo", ("prs3opt.plan", "prs3opt.plan_plots", "prs3opt.servo",
+                         "prs3opt.control_plots", "prs3opt.plotting")),
+    ("report", ("prs3opt.report",)),
+    ("pipeline", ("prs3opt.pipeline",)),
+    ("therapy", ("prs3opt.session", "prs3opt.programme")),
+    ("batch", ("prs3opt.batch",)),
+    ("commands", ("prs3opt.cli", "prs3opt")),
+)
 
 
 def _module_name(path: Path) -> str:
@@ -174,6 +199,17 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return out
 
 
+def _layer(module: str) -> int | None:
+    """The index in :data:`LAYERS` of a module (its longest listed prefix), or None."""
+    best, depth = None, -1
+    for k, (_name, members) in enumerate(LAYERS):
+        for m in members:
+            inside = module == m or (m != "prs3opt" and module.startswith(m + "."))
+            if inside and m.count(".") > depth:
+                best, depth = k, m.count(".")
+    return best
+
+
 def _private_uses(path: Path) -> list[tuple[str, str]]:
     """(module, name) of every private name a file takes from a prs3opt module: imported
     (``from prs3opt.x import _y``) or reached as an attribute of an imported module
@@ -248,12 +284,40 @@ def test_the_parser_sees_every_kind_of_import(tmp_path) -> None:
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
 
+def test_layers_cover_packages_and_see_upward_imports() -> None:
+    names = [name for name, _members in LAYERS]
+    assert names[_layer("prs3opt.ocp.transcriptions.bspline")] == "planning"
+    assert names[_layer("prs3opt.model.robot")] == "model"
+    assert names[_layer("prs3opt")] == "commands"
+    assert _layer("prs3opt.nowhere") is None
+    # the pipeline writes through the report layer, not the other way round
+    assert _layer("prs3opt.report") < _layer("prs3opt.pipeline")
+
+
 def test_no_import_cycle() -> None:
     graph = _graph()
     for a, b in ALLOWED_EDGES:
         assert b in graph[a], f"allow-listed edge {a} -> {b} is gone: remove it from the list"
         graph[a].discard(b)
     assert _cycles(graph) == []
+
+
+def test_every_module_has_a_layer() -> None:
+    missing = [m for m in MODULES if _layer(m) is None]
+    assert missing == [], (f"modules without a layer: {missing}; add them to LAYERS here and"
+                           " to docs/architecture.md")
+
+
+def test_imports_only_go_down_the_layers() -> None:
+    graph = _graph()
+    upward = sorted((a, b) for a in graph for b in graph[a]
+                    if _layer(a) is not None and _layer(b) is not None
+                    and _layer(b) > _layer(a))
+    for edge in ALLOWED_UPWARD:
+        assert edge in upward, f"allow-listed {edge} goes down now: remove it from the list"
+    bad = [(a, LAYERS[_layer(a)][0], b, LAYERS[_layer(b)][0]) for a, b in upward
+           if (a, b) not in ALLOWED_UPWARD]
+    assert bad == [], f"imports up the layers (importer, its layer, imported, its layer): {bad}"
 
 
 def test_a_package_init_that_reexports_closes_a_cycle_from_outside() -> None:

@@ -444,7 +444,7 @@ def test_cache_key_covers_the_generated_code(robot, tmp_path, monkeypatch):
     monkeypatch.setenv("PRS3OPT_CACHE", str(tmp_path))
     model = robot.model
     assert compiled_functions(model, rebuild=True) is not None
-    # The same config with different Functions, as after an edit of prs3opt/dynamics.py.
+    # The same config with different Functions, as after an edit of prs3opt/model/dynamics.py.
     q, load = ca.SX.sym("q", 3), ca.SX.sym("load", LOAD_SIZE)
     doubled = ca.Function("mass_matrix", [q, load], [2 * model.functions["mass_matrix"](q, load)],
                           ["q", "load"], ["M"])
