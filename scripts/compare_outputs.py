@@ -11,7 +11,8 @@ fresh compiled-library cache of its own (``--shared-cache``: the user's cache fo
 Every output file is compared: bytes first; where they differ, CSV and JSON numbers within
 ``--tolerance`` (|a - b| <= tol max(1, |a|, |b|)) with every other value equal, JSON keys
 that hold wall times left out (:data:`TIMING_KEYS`); PNG figures pixel by pixel; the HTML
-report with its embedded figures compared as images and the rest as text. The file sets must
+report with its embedded figures compared as images and the rest as text (its "Generated"
+time stamp left out). The file sets must
 be the same. Exit status 0 when every file matches, 1 otherwise.
 
 Usage::
@@ -178,10 +179,13 @@ def compare_png(a: bytes, b: bytes) -> tuple[bool, str]:
 
 
 _IMG = re.compile(rb"data:image/png;base64,([A-Za-z0-9+/=]+)")
+#: The report's "Generated YYYY-MM-DD HH:MM" stamp (wall-clock time, left out).
+_STAMP = re.compile(rb"\d{4}-\d{2}-\d{2} \d{2}:\d{2}")
 
 
 def compare_html(a: bytes, b: bytes, tol: float) -> tuple[bool, str]:
-    """The text with embedded figures taken out equal, and the figures' pixels equal."""
+    """The text with embedded figures and time stamps taken out equal, and the figures'
+    pixels equal."""
     ia, ib = _IMG.findall(a), _IMG.findall(b)
     if len(ia) != len(ib):
         return False, f"{len(ia)} against {len(ib)} embedded figures"
@@ -189,10 +193,11 @@ def compare_html(a: bytes, b: bytes, tol: float) -> tuple[bool, str]:
         ok, why = compare_png(base64.b64decode(x), base64.b64decode(y))
         if not ok:
             return False, f"embedded figure {k}: {why}"
-    ta, tb = _IMG.sub(b"<png>", a), _IMG.sub(b"<png>", b)
+    ta, tb = (_STAMP.sub(b"<stamp>", _IMG.sub(b"<png>", x)) for x in (a, b))
     if ta != tb:
         return False, "the text differs"
-    return True, f"text identical, {len(ia)} embedded figures with the same pixels"
+    return True, (f"text identical but for the time stamp, {len(ia)} embedded figures with"
+                  " the same pixels")
 
 
 def compare_file(a: Path, b: Path, tol: float) -> tuple[bool, str]:
