@@ -17,7 +17,12 @@ import numpy as np
 
 from prs3opt.io import write_csv
 from prs3opt.plan import Plan, plan_exercise, write_plan
-from prs3opt.stream import SafeStopEnvelope, Setpoints, safe_stop_envelope, smooth_setpoints
+from prs3opt.stream import (
+    SafeStopEnvelope,
+    Setpoints,
+    safe_stop_envelope,
+    smooth_setpoints,
+)
 
 __all__ = ["RobotPlan", "prepare", "setpoints_for", "stream_limits", "write_robot_plan"]
 

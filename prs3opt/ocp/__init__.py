@@ -17,7 +17,9 @@ interface, a solution that is sampled.
   :class:`OcpSolution`;
 - :mod:`~prs3opt.ocp.feasibility`: :func:`check_feasibility`, the pre-solve diagnosis.
 
-Every name below is re-exported here, so ``from prs3opt.ocp import solve_ocp`` works.
+Every name below is re-exported here, so ``from prs3opt.ocp import solve_ocp`` works. The
+constants are read where they are defined: to change one (in a test, say), set it on its
+module (``prs3opt.ocp.screening.SCREEN_GUESS``), not here.
 """
 
 from prs3opt.ocp.feasibility import check_feasibility
