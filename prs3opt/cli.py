@@ -111,8 +111,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_workspace(args: argparse.Namespace) -> int:
     """Reachable (alpha, beta) region at a height: workspace.csv, workspace.png."""
+    from prs3opt.model.robot import load_robot
     from prs3opt.plotting import plot_workspace
-    from prs3opt.robot import load_robot
     from prs3opt.workspace import workspace_map
 
     robot = load_robot(args.robot)
@@ -135,8 +135,8 @@ def cmd_workspace(args: argparse.Namespace) -> int:
 def cmd_validate(args: argparse.Namespace) -> int:
     """Model against the MuJoCo virtual prototype: validation.csv and validation.png."""
     from prs3opt.experiment import load_experiment
+    from prs3opt.oracles.prototype import Prototype
     from prs3opt.plotting import plot_validation
-    from prs3opt.prototype import Prototype
 
     e = load_experiment(args.exercise)
     model = e.forces()
@@ -172,7 +172,7 @@ def cmd_export_mjcf(args: argparse.Namespace) -> int:
     """Write the virtual prototype as an MJCF file for MuJoCo's viewer."""
     from prs3opt.config import load_patient_config, load_robot_config
     from prs3opt.io import check_file_destination, write_file
-    from prs3opt.prototype import build_mjcf
+    from prs3opt.oracles.mjcf import build_mjcf
 
     cfg = load_robot_config(args.robot)
     payload = None if args.patient is None else load_patient_config(args.patient).payload

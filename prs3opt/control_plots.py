@@ -20,7 +20,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 if TYPE_CHECKING:
     from prs3opt.servo import ServoDesign, Tracking
-    from prs3opt.smoothing import SafeStop, Setpoints
+    from prs3opt.stream import SafeStop, Setpoints
 
 __all__ = [
     "plot_setpoints",

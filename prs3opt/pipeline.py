@@ -3,7 +3,7 @@
 This is the one setpoint path of every command that exports setpoints (``plan``, ``servo``,
 ``session``, ``batch``): a plan that passed the dense check (:mod:`prs3opt.plan`, or a whole
 session, :mod:`prs3opt.session`) is turned into a Ruckig setpoint stream that is re-checked
-against every limit (:mod:`prs3opt.smoothing`), with its worst-case safe stop, and optionally
+against every limit (:mod:`prs3opt.stream`), with its worst-case safe stop, and optionally
 followed by a designed servo in closed-loop simulation (:mod:`prs3opt.servo`). Nothing here
 writes: the files are rendered and written by :mod:`prs3opt.outputs`.
 
@@ -21,7 +21,7 @@ import numpy as np
 from prs3opt.exceptions import Prs3Error, SetpointError
 from prs3opt.interrupts import checkpoint
 from prs3opt.plan import Plan, plan_exercise
-from prs3opt.smoothing import (
+from prs3opt.stream import (
     SafeStopEnvelope,
     Setpoints,
     safe_stop_envelope,

@@ -39,11 +39,11 @@ import casadi as ca
 import control as ct
 import numpy as np
 
-from prs3opt.dynamics import LOAD_FIELDS
 from prs3opt.exceptions import ConfigError
-from prs3opt.load import Load, ankle_moment
-from prs3opt.robot import Robot
-from prs3opt.smoothing import Setpoints
+from prs3opt.model.dynamics import LOAD_FIELDS
+from prs3opt.model.load import Load, ankle_moment
+from prs3opt.model.robot import Robot
+from prs3opt.stream import Setpoints
 
 #: Index of the platform-frame moment about x in a load vector.
 _ANKLE = LOAD_FIELDS.index("moment_platform_x")
@@ -519,7 +519,7 @@ def _loop_step(robot: Robot, substeps: int) -> ca.Function:
     h = dt / substeps
 
     def rate(s: ca.SX) -> ca.SX:
-        # the patient's passive ankle moment follows the simulated state (prs3opt.load)
+        # the patient's passive ankle moment follows the simulated state (prs3opt.model.load)
         mx, my = ankle_moment(s[0:3], s[3:6], (akx, aky), (adx, ady))
         extra = ca.SX.zeros(25)
         extra[_ANKLE], extra[_ANKLE + 1] = mx, my
@@ -667,7 +667,7 @@ def servo_study(robot: Robot, setpoints: Setpoints, load: Load | None = None, *,
     robot : Robot
         The robot (its drive config gives the plant and the force limit).
     setpoints : Setpoints
-        The verified stream (:func:`prs3opt.smoothing.smooth_setpoints`).
+        The verified stream (:func:`prs3opt.stream.smooth_setpoints`).
     load : Load, optional
         The load on the simulated robot and in the plant's mass (default the stream's).
     target : ServoTarget, optional

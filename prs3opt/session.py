@@ -62,12 +62,12 @@ from prs3opt.exercise import (
     VerifyOptions,
     load_exercise,
 )
-from prs3opt.load import Load
+from prs3opt.model.load import Load
+from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, time_invariant_load
 from prs3opt.pipeline import stream_for
 from prs3opt.plan import Plan, plan_exercise
 from prs3opt.reference import Reference
-from prs3opt.robot import Robot, load_robot
 from prs3opt.units import SUFFIXES, platform_angles, to_deg, to_si
 from prs3opt.verify import Verification, verify
 

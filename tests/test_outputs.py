@@ -283,7 +283,7 @@ def test_the_data_path_runs_one_way() -> None:
     assert _reaches("prs3opt.report", "prs3opt.pipeline", "prs3opt.plan", "prs3opt.session",
                     "prs3opt.ocp", "prs3opt.io", "prs3opt.outputs") == []
     # sessions reach the setpoints through the pipeline, and the report through the writer
-    assert _reaches("prs3opt.session", "prs3opt.report", "prs3opt.smoothing",
+    assert _reaches("prs3opt.session", "prs3opt.report",
                     "prs3opt.stream", "prs3opt.io", "prs3opt.outputs") == []
     assert "prs3opt.pipeline.stream_for" in {n for n, _ in _imports("prs3opt.session")}
     # the servo computes; its files are written elsewhere; its figures import it for types only

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from prs3opt.config import load_patient_config
-from prs3opt.load import Load
+from prs3opt.model.load import Load
+from prs3opt.model.robot import load_robot
 from prs3opt.motion import Motion
 from prs3opt.outputs import write_servo
-from prs3opt.robot import load_robot
 from prs3opt.servo import (
     design_gains,
     design_servo,
@@ -28,7 +28,7 @@ from prs3opt.servo import (
     servo_study,
     simulate_servo,
 )
-from prs3opt.smoothing import smooth_setpoints
+from prs3opt.stream import smooth_setpoints
 
 DT = 1e-3
 PM_TARGET, GM_TARGET = 45.0, 6.0

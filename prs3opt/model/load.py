@@ -8,8 +8,8 @@ import casadi as ca
 import numpy as np
 
 from prs3opt.config import PatientConfig, Payload, Wrench
-from prs3opt.dynamics import LOAD_FIELDS, LOAD_SIZE
 from prs3opt.expressions import to_casadi
+from prs3opt.model.dynamics import LOAD_FIELDS, LOAD_SIZE
 
 __all__ = ["Load", "ankle_moment"]
 
@@ -85,6 +85,14 @@ class Load:
         extra = [t * 0] * LOAD_SIZE
         extra[_MX], extra[_MX + 1] = mx, my
         return vec + ca.vertcat(*extra)
+
+    def function(self) -> ca.Function:
+        """``load(t, q, dq) -> load vector``: :meth:`symbolic` as a Function of time ``t``
+        (s), the pose ``q`` (m, rad) and its rates ``dq`` (m/s, rad/s), with the passive
+        ankle moment."""
+        t, q, dq = ca.SX.sym("t"), ca.SX.sym("q", 3), ca.SX.sym("dq", 3)
+        return ca.Function("load", [t, q, dq], [self.symbolic(t, q, dq)],
+                           ["t", "q", "dq"], ["load"])
 
     def _time_part(self, t: ca.SX | ca.MX) -> ca.SX | ca.MX:
         zero = t * 0
