@@ -17,6 +17,7 @@ import numpy as np
 from prs3opt.config import load_patient_config
 from prs3opt.exercise import PlanningExercise, load_exercise
 from prs3opt.model.load import Load
+from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, OcpSolution, check_feasibility, solve_ocp
 from prs3opt.verify import Verification, verify
 
