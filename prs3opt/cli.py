@@ -15,6 +15,20 @@ from pathlib import Path
 import numpy as np
 
 from prs3opt import __version__
+from prs3opt.budgets import MAX_INTERVALS, MAX_MAP_POINTS, MAX_WORKERS, MIN_INTERVALS
+from prs3opt.cli_options import (
+    MapExtent,
+    MapHeight,
+    MapPoints,
+    Parser,
+    Workers,
+    check_scheduler,
+    cli_limits,
+    limit_item,
+    option,
+    out_path,
+    scalar,
+)
 from prs3opt.exceptions import (
     ConfigError,
     InfeasiblePlan,
@@ -97,11 +111,11 @@ def cmd_workspace(args: argparse.Namespace) -> int:
     from prs3opt.robot import load_robot
     from prs3opt.workspace import workspace_map
 
+    z = option(args.z, MapHeight, "--z")
+    extent = option(args.extent, MapExtent, "--extent")
+    points = option(args.points, MapPoints, "--points")
     robot = load_robot(args.robot)
-    if not np.isfinite(args.z) or args.points < 3 or not args.extent > 0:
-        raise ConfigError(f"workspace options: --z {args.z}, --points {args.points},"
-                          f" --extent {args.extent}: need a finite z, >= 3 points, extent > 0")
-    w = workspace_map(robot, args.z, extent=args.extent, points=args.points)
+    w = workspace_map(robot, z, extent=extent, points=points)
     aa, bb = np.meshgrid(w.alpha, w.beta, indexing="ij")
     table = np.column_stack([aa.ravel(), bb.ravel(), w.ok.ravel().astype(float),
                              w.margin.ravel()])
@@ -166,13 +180,23 @@ def cmd_export_mjcf(args: argparse.Namespace) -> int:
     return 0
 
 
-def _plan_options(args: argparse.Namespace) -> dict:
-    opts = {}
-    if getattr(args, "mode", None):
+def _plan_options(args: argparse.Namespace) -> tuple[object, dict]:
+    """The exercise and the planner's options from the command line, validated as the file
+    format validates them (``--intervals`` as ``ocp.intervals``, ``--limit`` as ``limits:``,
+    only tightening the robot's)."""
+    from prs3opt.config import load_robot_config
+    from prs3opt.exercise import Intervals, load_exercise
+
+    intervals = option(args.intervals, Intervals, "--intervals")
+    ex = load_exercise(args.exercise)
+    opts: dict = {}
+    if args.mode:
         opts["mode"] = args.mode
-    if getattr(args, "intervals", None):
-        opts["intervals"] = args.intervals
-    return opts
+    if intervals is not None:
+        opts["intervals"] = intervals
+    if args.limit:
+        opts["limits"] = cli_limits(args.limit, load_robot_config(ex.robot_path()))
+    return ex, opts
 
 
 def _print_plan_summary(rp, written: dict) -> None:
@@ -204,7 +228,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     """Plan an exercise within every limit: plan.csv, setpoints.csv, report.json, figures."""
     from prs3opt.pipeline import prepare, write_robot_plan
 
-    rp = prepare(args.exercise, servo=args.servo, **_plan_options(args))
+    ex, opts = _plan_options(args)
+    rp = prepare(ex, servo=args.servo, **opts)
     written = write_robot_plan(rp, _out(args))
     _print_plan_summary(rp, written)
     return 0
@@ -214,7 +239,8 @@ def cmd_servo(args: argparse.Namespace) -> int:
     """Plan an exercise, design the slider servo and simulate the closed loop."""
     from prs3opt.pipeline import prepare, write_robot_plan
 
-    rp = prepare(args.exercise, servo=True, **_plan_options(args))
+    ex, opts = _plan_options(args)
+    rp = prepare(ex, servo=True, **opts)
     written = write_robot_plan(rp, _out(args))
     _print_plan_summary(rp, written)
     return 0 if rp.servo.ok else 4
@@ -223,9 +249,17 @@ def cmd_servo(args: argparse.Namespace) -> int:
 def cmd_session(args: argparse.Namespace) -> int:
     """Plan a therapy session into one verified plan: plan.csv, setpoints.csv, report.json,
     report.html, report.pdf and figures."""
-    from prs3opt.session import plan_session, write_session_plan
+    from prs3opt.config import load_robot_config
+    from prs3opt.exercise import Intervals, LimitOverrides, combine_overrides
+    from prs3opt.session import load_session, plan_session, write_session_plan
 
-    sp = plan_session(args.session, intervals=args.intervals, progress=not args.no_progress)
+    intervals = option(args.intervals, Intervals, "--intervals")
+    session = load_session(args.session)
+    if args.limit:
+        given = cli_limits(args.limit, load_robot_config(session.robot_path()))
+        session = session.model_copy(update={"limits": LimitOverrides.model_validate(
+            combine_overrides(session.limits.overrides(), given))})
+    sp = plan_session(session, intervals=intervals, progress=not args.no_progress)
     written = write_session_plan(sp, _out(args), pdf=not args.no_pdf)
     rep = sp.report()
     print(f"planned session {rep['session']} for {rep['patient']['name']}"
@@ -249,12 +283,20 @@ def cmd_batch(args: argparse.Namespace) -> int:
     """Plan many exercise, session or programme files in parallel, each into its own folder,
     with summary.csv and summary.json; exit 3 if any failed."""
     from prs3opt.batch import plan_batch
+    from prs3opt.config import load_patient_config
+    from prs3opt.exercise import Intervals
 
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"batch options: --workers {args.workers}: need at least 1")
-    result = plan_batch(args.targets, _out(args), workers=args.workers,
-                        scheduler=args.scheduler, patients=args.patient or (),
-                        intervals=args.intervals, mode=args.mode,
+    workers = option(args.workers, Workers, "--workers")
+    intervals = option(args.intervals, Intervals, "--intervals")
+    scheduler = check_scheduler(args.scheduler)
+    for patient in args.patient or ():
+        try:
+            load_patient_config(patient)
+        except ConfigError as exc:
+            raise ConfigError(f"--patient {patient}: {exc}") from None
+    result = plan_batch(args.targets, _out(args), workers=workers,
+                        scheduler=scheduler, patients=args.patient or (),
+                        intervals=intervals, mode=args.mode,
                         progress=not args.no_progress)
     ok = len(result.records) - len(result.failed)
     print(f"batch: {ok} of {len(result.records)} plans succeeded in {result.wall_time:.1f} s"
@@ -268,7 +310,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``prs3opt`` command."""
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="prs3opt",
         description="Safe, optimal exercise trajectories for a 3-PRS ankle rehabilitation"
         " robot.",
@@ -281,20 +323,27 @@ def build_parser() -> argparse.ArgumentParser:
             out_help: str) -> argparse.ArgumentParser:
         sp = sub.add_parser(name, help=help_, description=fn.__doc__)
         sp.add_argument(target, help=target_help)
-        sp.add_argument("--out", required=True, help=out_help)
+        sp.add_argument("--out", required=True, type=out_path, help=out_help)
         sp.set_defaults(func=fn)
         return sp
 
     ex = "exercise YAML file (with a motion: block)"
+    intervals_help = f"number of OCP intervals ({MIN_INTERVALS} .. {MAX_INTERVALS})"
+    limit_help = ("tighten a limit of the robot file (repeatable): KEY=VALUE with the keys of"
+                  " limits: in SI, angles with their unit (force_max=120,"
+                  " platform_speed_deg_s=30)")
     add("kinematics", cmd_kinematics, "inverse kinematics of a motion", "exercise", ex,
         "output folder")
     add("simulate", cmd_simulate, "inverse dynamics of a motion (the paper's experiment)",
         "exercise", ex, "output folder")
     ws = add("workspace", cmd_workspace, "map the reachable tilt region", "robot",
              "robot name (configs/robot/NAME.yaml) or file", "output folder")
-    ws.add_argument("--z", type=float, default=0.0, help="platform height above home, m")
-    ws.add_argument("--extent", type=float, default=0.8, help="half-width of the map, rad")
-    ws.add_argument("--points", type=int, default=161, help="grid points per axis")
+    ws.add_argument("--z", type=scalar, default=0.0,
+                    help="platform height above home, m (-1 .. 1)")
+    ws.add_argument("--extent", type=scalar, default=0.8,
+                    help="half-width of the map, rad (0 .. pi/2)")
+    ws.add_argument("--points", type=scalar, default=161,
+                    help=f"grid points per axis (3 .. {MAX_MAP_POINTS})")
     va = add("validate", cmd_validate, "compare the model with the MuJoCo virtual prototype",
              "exercise", ex, "output folder")
     va.add_argument("--no-drift", action="store_true",
@@ -307,28 +356,34 @@ def build_parser() -> argparse.ArgumentParser:
                  "output folder")
         pl.add_argument("--mode", choices=["track", "time_optimal", "shaped"],
                         help="override the exercise's mode")
-        pl.add_argument("--intervals", type=int, help="number of OCP intervals")
+        pl.add_argument("--intervals", type=scalar, help=intervals_help)
+        pl.add_argument("--limit", action="append", type=limit_item, metavar="KEY=VALUE",
+                        help=limit_help)
         if name == "plan":
             pl.add_argument("--servo", action="store_true",
                             help="also design the servo and simulate the closed loop")
     se = add("session", cmd_session, "plan a therapy session into one verified plan and report",
              "session", "session YAML file (or a name under configs/sessions)",
              "output folder")
-    se.add_argument("--intervals", type=int, help="OCP intervals per planned repetition")
+    se.add_argument("--intervals", type=scalar, help="OCP intervals per planned repetition"
+                    f" ({MIN_INTERVALS} .. {MAX_INTERVALS})")
+    se.add_argument("--limit", action="append", type=limit_item, metavar="KEY=VALUE",
+                    help=limit_help)
     se.add_argument("--no-pdf", action="store_true", help="do not write report.pdf")
     se.add_argument("--no-progress", action="store_true", help="no progress bar")
     ba = sub.add_parser("batch", help="plan many exercises, sessions or patients in parallel",
                         description=cmd_batch.__doc__)
     ba.add_argument("targets", nargs="+", metavar="DIR_OR_GLOB",
                     help="exercise/session/programme files, folders or glob patterns")
-    ba.add_argument("--out", required=True, help="output folder")
-    ba.add_argument("--workers", type=int, help="worker processes (default: all cores)")
+    ba.add_argument("--out", required=True, type=out_path, help="output folder")
+    ba.add_argument("--workers", type=scalar,
+                    help=f"worker processes, 1 .. {MAX_WORKERS} (default: all cores)")
     ba.add_argument("--scheduler", metavar="ADDRESS",
                     help="Dask scheduler address (tcp://host:8786) or 'local' for a Dask"
                     " LocalCluster (default: a local process pool)")
     ba.add_argument("--patient", action="append", metavar="PATIENT",
                     help="plan every file for this patient (repeatable)")
-    ba.add_argument("--intervals", type=int, help="number of OCP intervals")
+    ba.add_argument("--intervals", type=scalar, help=intervals_help)
     ba.add_argument("--mode", choices=["track", "time_optimal", "shaped"],
                     help="override the exercises' mode")
     ba.add_argument("--no-progress", action="store_true", help="no progress bar")

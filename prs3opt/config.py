@@ -1,41 +1,69 @@
 """Validated configuration: robots, patients and exercises, loaded from YAML.
 
-Every model forbids unknown keys and checks physical sense. Errors become
-:class:`~prs3opt.exceptions.ConfigError` naming the file, the key path, the value
-and what is allowed.
+Every model forbids unknown keys and checks physical sense. Numbers are strict: a boolean or
+a text is not a number, NaN and infinities are refused, and every duration and rate lies
+within its budget (:mod:`prs3opt.budgets`). Files are read by one hardened YAML reader
+(:func:`read_yaml`, :mod:`prs3opt.safe_yaml`). Errors become
+:class:`~prs3opt.exceptions.ConfigError` naming the file, the key path, the value and what is
+allowed (:func:`format_validation_error`).
 """
 
 from __future__ import annotations
 
 import math
+import numbers
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal
 
-import yaml
 from pydantic import (
+    AfterValidator,
     BaseModel,
     BeforeValidator,
     ConfigDict,
     Field,
-    ValidationError,
+    Strict,
     ValidationInfo,
     field_validator,
     model_validator,
 )
+from pydantic_core import PydanticCustomError
 
+from prs3opt.budgets import (
+    CONTROL_RATE_HZ,
+    MAX_DURATION_S,
+    MAX_NAME_LENGTH,
+    MAX_SAMPLES,
+    MAX_TEXT_LENGTH,
+    SENSOR_RATE_HZ,
+)
+from prs3opt.config_errors import format_validation_error, validate_model
 from prs3opt.exceptions import ConfigError
 from prs3opt.expressions import check_expression
+from prs3opt.safe_yaml import MAX_PATH_BYTES, check_path, load_yaml_file
+from prs3opt.units import ANGLE_MAX, ROM_MIN, to_si
 
 __all__ = [
     "CONFIG_DIR",
     "ConfigModel",
+    "Number",
+    "Count",
+    "Flag",
+    "Name",
+    "Ref",
+    "Text",
     "Expr",
     "Finite",
     "NonNegative",
     "Positive",
+    "Duration",
+    "TimeSpan",
     "Vec3",
     "format_validation_error",
+    "validate_model",
     "where",
+    "file_kind",
+    "expect_kind",
     "Geometry",
     "Masses",
     "Inertias",
@@ -60,17 +88,76 @@ __all__ = [
 #: The configs shipped with prs3opt (the repository's ``configs/`` folder).
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+def _kind(v: Any) -> str:
+    return {bool: "a boolean", str: "a text"}.get(type(v), type(v).__name__)
+
+
+def _number(v: Any) -> Any:
+    if isinstance(v, bool) or not isinstance(v, numbers.Real):
+        raise PydanticCustomError("number_type", "Input should be a number, not {kind}",
+                                  {"kind": _kind(v)})
+    return float(v)
+
+
+def _integer(v: Any) -> Any:
+    if isinstance(v, bool) or not isinstance(v, numbers.Real):
+        raise PydanticCustomError("int_type", "Input should be a whole number, not {kind}",
+                                  {"kind": _kind(v)})
+    if isinstance(v, numbers.Integral):
+        return int(v)
+    if not (math.isfinite(v) and float(v).is_integer()):
+        raise PydanticCustomError("int_from_float", "Input should be a whole number")
+    return int(v)
+
+
+def _within_duration_budget(v: float) -> float:
+    if v > MAX_DURATION_S:
+        raise PydanticCustomError(
+            "budget", "{value:g} s is over the duration budget of {limit:g} s (2 h)",
+            {"value": v, "limit": MAX_DURATION_S})
+    return v
+
+
+#: A finite number (a boolean or a text is not one).
+Number = Annotated[float, BeforeValidator(_number), Field(allow_inf_nan=False)]
+Finite = Number
+Positive = Annotated[Number, Field(gt=0)]
+NonNegative = Annotated[Number, Field(ge=0)]
+#: A whole number (2.0 is accepted as 2; 2.5, a boolean or a text is refused).
+Count = Annotated[int, BeforeValidator(_integer)]
+#: true or false only (not 1, not "yes").
+Flag = Annotated[bool, Strict()]
+#: A name: one line, at most MAX_NAME_LENGTH characters.
+Name = Annotated[str, Strict(), Field(min_length=1, max_length=MAX_NAME_LENGTH,
+                                      pattern=r"^[^\n\r\x00]*$")]
+#: A file or a name under configs/ (robot:, patient:, session:, exercise:).
+Ref = Annotated[str, Strict(), Field(min_length=1, max_length=MAX_PATH_BYTES)]
+#: Free text, at most MAX_TEXT_LENGTH characters.
+Text = Annotated[str, Strict(), Field(max_length=MAX_TEXT_LENGTH)]
+#: A duration, s: positive, within the duration budget.
+Duration = Annotated[Positive, AfterValidator(_within_duration_budget)]
+#: A time span that may be zero (a rest, a hold, a fade), s, within the duration budget.
+TimeSpan = Annotated[NonNegative, AfterValidator(_within_duration_budget)]
 Vec3 = tuple[Finite, Finite, Finite]
-Expr = str | float
+
+
+def _expression_value(v: Any) -> Any:
+    if isinstance(v, bool) or not isinstance(v, str | numbers.Real):
+        raise PydanticCustomError("expression_type",
+                                  "Input should be a number or an expression text, not {kind}",
+                                  {"kind": _kind(v)})
+    return v if isinstance(v, str) else float(v)
+
+
+#: A number or an expression of ``t`` (checked by :func:`prs3opt.expressions.check_expression`).
+Expr = Annotated[str | float, BeforeValidator(_expression_value)]
 
 
 class ConfigModel(BaseModel):
     """Base of every config model: frozen, unknown keys refused."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False, allow_inf_nan=False)
 
 
 def where(info: ValidationInfo, field: str) -> str:
@@ -130,9 +217,13 @@ class Inertias(ConfigModel):
 
 
 def _force_shape(v: Any) -> Any:
-    if isinstance(v, list | tuple) and len(v) != 3:
-        raise ValueError(f"must be a number or a list of three numbers (got {len(v)} items)")
-    return v
+    if v is None:
+        return v
+    if isinstance(v, list | tuple):
+        if len(v) != 3:
+            raise ValueError(f"must be a number or a list of three numbers (got {len(v)} items)")
+        return tuple(_number(x) for x in v)
+    return _number(v)
 
 
 ForceBound = Annotated[
@@ -163,7 +254,7 @@ class Limits(ConfigModel):
     """Largest |theta_i| (link against rail), rad."""
     spherical_cone: Positive | None = None
     """Largest angle between a link and the platform normal at the spherical joint, rad."""
-    condition_max: Annotated[float, Field(gt=1, allow_inf_nan=False)] | None = None
+    condition_max: Annotated[Number, Field(gt=1)] | None = None
     """Largest condition number (2-norm) of the Jacobian dH/dq, in SI units (m/m for z,
     m/rad for the angles)."""
 
@@ -224,9 +315,9 @@ class Drive(ConfigModel):
     force_limit: Positive = 300.0
     """Peak thrust the drive can produce on the slider (current limit times the force
     constant), N."""
-    control_rate: Annotated[float, Field(gt=0, le=100_000)] = 1000.0
+    control_rate: Annotated[Number, Field(ge=CONTROL_RATE_HZ[0], le=CONTROL_RATE_HZ[1])] = 1000.0
     """Servo loop and setpoint rate, Hz."""
-    sensor_rate: Annotated[float, Field(gt=0, le=1_000_000)] = 1000.0
+    sensor_rate: Annotated[Number, Field(ge=SENSOR_RATE_HZ[0], le=SENSOR_RATE_HZ[1])] = 1000.0
     """Position sensor (encoder) sampling rate, Hz."""
 
     def reflected_inertia(self) -> float:
@@ -237,7 +328,7 @@ class Drive(ConfigModel):
 class RobotConfig(ConfigModel):
     """A 3-PRS robot: geometry, masses, inertias, gravity, limits and drives (SI)."""
 
-    name: str = "robot"
+    name: Name = "robot"
     geometry: Geometry
     masses: Masses
     inertias: Inertias
@@ -332,18 +423,33 @@ class Ankle(ConfigModel):
     """Passive damping about the platform's x and y axes (alpha, beta), N m s/rad."""
 
 
-class RangeOfMotion(ConfigModel):
-    """The patient's anatomical range of motion, rad (defaults from the literature)."""
+def _fraction(v: float) -> float:
+    if 1.0 < v <= 100.0:
+        raise ValueError(f"a fraction lies in (0, 1]; did you mean {v / 100:g} ({v:g} %)?")
+    return v
 
-    dorsiflexion: Positive = math.radians(20.0)
+
+#: One anatomical range, rad: within the plausibility bounds of :mod:`prs3opt.units`.
+AnatomicalRange = Annotated[Number, Field(ge=ROM_MIN, le=ANGLE_MAX)]
+
+
+class RangeOfMotion(ConfigModel):
+    """The patient's anatomical range of motion, rad (defaults from the literature).
+
+    Each direction lies between 2 and 90 deg (:data:`prs3opt.units.ROM_MIN`,
+    :data:`prs3opt.units.ANGLE_MAX`); a patient file gives them in degrees
+    (``dorsiflexion_deg: 20``) or radians (``dorsiflexion_rad: 0.349``).
+    """
+
+    dorsiflexion: AnatomicalRange = math.radians(20.0)
     """Toes up, rad (default 20 deg)."""
-    plantarflexion: Positive = math.radians(50.0)
+    plantarflexion: AnatomicalRange = math.radians(50.0)
     """Toes down, rad (default 50 deg)."""
-    inversion: Positive = math.radians(35.0)
+    inversion: AnatomicalRange = math.radians(35.0)
     """Sole turned inward (medial edge up), rad (default 35 deg)."""
-    eversion: Positive = math.radians(15.0)
+    eversion: AnatomicalRange = math.radians(15.0)
     """Sole turned outward (lateral edge up), rad (default 15 deg)."""
-    working_fraction: Annotated[float, Field(gt=0, le=1)] = 0.8
+    working_fraction: Annotated[Number, AfterValidator(_fraction), Field(gt=0, le=1)] = 0.8
     """Fraction of the anatomical range a therapist works within (0, 1]."""
 
 
@@ -356,7 +462,7 @@ class PatientConfig(ConfigModel):
     the sign of alpha.
     """
 
-    name: str = "patient"
+    name: Name = "patient"
     side: Literal["right", "left"] = "right"
     payload: Payload | None = None
     wrench: Wrench | None = None
@@ -375,6 +481,14 @@ class PatientConfig(ConfigModel):
         alpha = (-ev, inv) if self.side == "right" else (-inv, ev)
         beta = (-f * rom.dorsiflexion, f * rom.plantarflexion)
         return alpha, beta
+
+    def working_limits(self) -> dict[str, float]:
+        """The working limit in each anatomical direction, rad (all positive): the range of
+        motion times the working fraction."""
+        f = self.range_of_motion.working_fraction
+        rom = self.range_of_motion
+        return {d: f * getattr(rom, d)
+                for d in ("dorsiflexion", "plantarflexion", "inversion", "eversion")}
 
 
 class PoseExpressions(ConfigModel):
@@ -400,39 +514,72 @@ class PoseExpressions(ConfigModel):
 class MotionConfig(PoseExpressions):
     """A platform motion q(t) = (z, alpha, beta) given by expressions of ``t``."""
 
-    duration: Positive
-    """Duration, s."""
-    samples: Annotated[int, Field(ge=2, le=10_000_000)]
+    duration: Duration
+    """Duration, s (within the duration budget)."""
+    samples: Annotated[Count, Field(ge=2, le=MAX_SAMPLES)]
     """Number of samples, including both ends."""
 
 
 class ExerciseConfig(ConfigModel):
     """An exercise file: a robot, optionally a patient, and a motion."""
 
-    robot: str
-    patient: str | None = None
+    robot: Ref
+    patient: Ref | None = None
     motion: MotionConfig
     source: str = Field(default="<memory>", exclude=True)
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a YAML mapping from a file, as a ConfigError on any failure."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: file not found") from None
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
-        raise ConfigError(f"{p}: not valid YAML{at}: {getattr(exc, 'problem', exc)}") from None
+    """Read a YAML mapping from a file with the hardened reader, as a ConfigError on any
+    failure (see :mod:`prs3opt.safe_yaml`)."""
+    data = load_yaml_file(path)
     if not isinstance(data, dict):
-        raise ConfigError(f"{p}: expected a mapping of keys at the top, got {type(data).__name__}")
+        got = "an empty file" if data is None else type(data).__name__
+        raise ConfigError(f"{path}: expected a mapping of keys at the top, got {got}")
     return data
+
+
+#: What to do with a file of each kind, for a file given where another kind was expected.
+_USE = {
+    "exercise": "plan it with `prs3opt plan FILE`",
+    "session": "plan it with `prs3opt session FILE`",
+    "programme": "plan its sessions with `prs3opt batch FILE`",
+    "robot": "name it as the robot: of an exercise or session, or map it with"
+             " `prs3opt workspace FILE`",
+    "patient": "name it as the patient: of an exercise or session",
+}
+
+
+def file_kind(data: Mapping[str, Any]) -> str | None:
+    """The kind of a configuration file from its top-level keys: ``exercise``, ``session``,
+    ``programme``, ``robot``, ``patient``, or None when the keys say nothing."""
+    keys = set(data)
+    if "items" in keys:
+        return "session"
+    if "session" in keys:
+        return "programme"
+    if keys & {"reference", "motion"}:
+        return "exercise"
+    if keys & {"geometry", "masses", "inertias"}:
+        return "robot"
+    if keys & {"range_of_motion", "payload", "ankle", "wrench", "side"}:
+        return "patient"
+    return None
+
+
+def expect_kind(data: Mapping[str, Any], kind: str, file: str) -> None:
+    """Refuse a file of another kind than ``kind`` with a hint of what to do with it.
+
+    Raises
+    ------
+    ConfigError
+        ``file: this is a session file, not an exercise file: plan it with ...``.
+    """
+    found = file_kind(data)
+    if found is not None and found != kind:
+        art = "an" if kind[0] in "aeiou" else "a"
+        raise ConfigError(f"{file}: this is a {found} file, not {art} {kind} file:"
+                          f" {_USE[found]}")
 
 
 def resolve_config(ref: str | Path, kind: str, *, relative_to: Path | None = None) -> Path:
@@ -453,6 +600,10 @@ def resolve_config(ref: str | Path, kind: str, *, relative_to: Path | None = Non
         When no file is found; the message lists where it looked.
     """
     ref_s = str(ref)
+    if not ref_s.strip():
+        raise ConfigError(f"{kind} config: an empty name; give a file or a name under"
+                          f" configs/{kind}/")
+    check_path(ref_s)
     tried: list[Path] = []
     candidates: list[Path] = []
     p = Path(ref_s)
@@ -467,48 +618,33 @@ def resolve_config(ref: str | Path, kind: str, *, relative_to: Path | None = Non
         candidates.append(CONFIG_DIR / kind / f"{ref_s}.yaml")
     for c in candidates:
         tried.append(c)
-        if c.is_file():
-            return c
+        check_path(c)
+        try:
+            if c.is_file():
+                return c
+            folder = c.is_dir()
+        except OSError as exc:
+            raise ConfigError(f"{c}: cannot read: {exc.strerror}") from None
+        if folder and c == p:
+            what = {"exercises": "an exercise", "patients": "a patient", "sessions": "a session",
+                    "programmes": "a programme"}.get(kind, f"a {kind}")
+            raise ConfigError(f"{c}: is a folder, not {what} file")
+    shown = ref_s if len(ref_s) <= 120 else ref_s[:60] + "..."
     raise ConfigError(
-        f"{kind} config {ref_s!r} not found; looked at: " + ", ".join(str(t) for t in tried)
+        f"{kind} config {shown!r} not found; looked at: " + ", ".join(str(t) for t in tried)
     )
 
 
-def format_validation_error(exc: ValidationError, file: str, prefix: str = "") -> str:
-    """One line per error: file, key path, what is wrong and the value given."""
-    lines = []
-    for err in exc.errors(include_url=False):
-        loc = ".".join(str(x) for x in err["loc"] if not str(x).startswith("function-"))
-        loc = prefix + loc
-        msg = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
-        value = err.get("input")
-        shown = "" if err["type"] == "missing" else f" (got {_short(value)})"
-        lines.append(f"{file}: {loc or '<top>'}: {msg}{shown}")
-        if msg.startswith(file):  # an error from our own validators, already complete
-            lines[-1] = msg
-    return "; ".join(lines[:5]) + (f"; and {len(lines) - 5} more" if len(lines) > 5 else "")
-
-
-def _short(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
-
-
-def _validate(model: type[ConfigModel], data: dict[str, Any], file: str, prefix: str = "") -> Any:
-    try:
-        return model.model_validate(data, context={"file": file, "prefix": prefix})
-    except ConfigError as exc:
-        raise ConfigError(str(exc)) from None
-    except ValidationError as exc:
-        raise ConfigError(format_validation_error(exc, file, prefix)) from None
+def _validate(model: type[ConfigModel], data: dict[str, Any], file: str, prefix: str = "",
+              renamed: dict | None = None, units: bool = False) -> Any:
+    return validate_model(model, data, file=file, prefix=prefix, renamed=renamed, units=units)
 
 
 def load_robot_config(ref: str | Path) -> RobotConfig:
     """Load and validate a robot config by name or path."""
     path = resolve_config(ref, "robot")
     data = read_yaml(path)
+    expect_kind(data, "robot", str(path))
     data.setdefault("name", path.stem)
     cfg = _validate(RobotConfig, data, str(path))
     return cfg.model_copy(update={"source": str(path)})
@@ -518,8 +654,10 @@ def load_patient_config(ref: str | Path, *, relative_to: Path | None = None) -> 
     """Load and validate a patient config by name or path."""
     path = resolve_config(ref, "patients", relative_to=relative_to)
     data = read_yaml(path)
+    expect_kind(data, "patient", str(path))
     data.setdefault("name", path.stem)
-    cfg = _validate(PatientConfig, data, str(path))
+    si, renamed = to_si(data, file=str(path), skip=("wrench",), context="patient")
+    cfg = _validate(PatientConfig, si, str(path), renamed=renamed, units=True)
     return cfg.model_copy(update={"source": str(path)})
 
 
@@ -527,6 +665,11 @@ def load_exercise_config(path: str | Path) -> ExerciseConfig:
     """Load and validate an exercise (motion) file; its robot and patient must exist."""
     p = resolve_config(path, "exercises")
     data = read_yaml(p)
+    expect_kind(data, "exercise", str(p))
+    if "reference" in data and "motion" not in data:
+        raise ConfigError(f"{p}: this exercise gives a reference:, and this command takes a"
+                          " motion file (robot, patient, motion:): plan it with"
+                          " `prs3opt plan FILE`")
     cfg = _validate(ExerciseConfig, data, str(p))
     for key, kind in (("robot", "robot"), ("patient", "patients")):
         ref = getattr(cfg, key)

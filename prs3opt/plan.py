@@ -16,8 +16,19 @@ from typing import Any
 
 import numpy as np
 
-from prs3opt.config import load_patient_config
-from prs3opt.exercise import PlanningExercise, load_exercise
+from prs3opt.config import load_patient_config, validate_model
+from prs3opt.exceptions import ConfigError
+from prs3opt.exercise import (
+    MODES,
+    LimitOverrides,
+    OcpOptions,
+    PlanningExercise,
+    VerifyOptions,
+    check_tightens,
+    combine_overrides,
+    load_exercise,
+    validate_overrides,
+)
 from prs3opt.io import json_text
 from prs3opt.load import Load
 from prs3opt.ocp import OcpProblem, OcpSolution, check_feasibility, solve_ocp
@@ -150,25 +161,34 @@ def build_problem(exercise: PlanningExercise, *, mode: str | None = None,
     robot : Robot, optional
         The robot (default: loaded from the exercise's robot config).
     limits : dict, optional
-        Further limit overrides on top of the exercise's (same keys as ``limits:``).
+        Further limits (same keys as ``limits:``, SI); they may only tighten the robot's, and
+        where the exercise gives the same limit the stricter holds.
     intervals : int, optional
         Override the number of OCP intervals.
     """
     ex = exercise
-    if limits or intervals:
-        upd: dict[str, Any] = {}
-        if limits:
-            merged = {**ex.limits.overrides(), **limits}
-            upd["limits"] = ex.limits.model_validate(merged)
-        if intervals:
-            upd["ocp"] = ex.ocp.model_copy(update={"intervals": int(intervals)})
-        ex = ex.model_copy(update=upd)
+    if mode is not None and mode not in MODES:
+        raise ConfigError(f"mode argument: {mode!r} is not a planning mode; one of"
+                          f" {', '.join(MODES)}")
     robot = robot or load_robot(ex.robot_path())
+    upd: dict[str, Any] = {}
+    if limits is not None:  # the caller's limits: only tightening, the strictest holds
+        given = validate_overrides(limits, "limits argument")
+        check_tightens(given, robot.limits, file="limits argument", prefix="",
+                       robot_file=robot.config.source)
+        upd["limits"] = LimitOverrides.model_validate(
+            combine_overrides(ex.limits.overrides(), given))
+    if intervals is not None:
+        upd["ocp"] = validate_model(OcpOptions, {**ex.ocp.model_dump(), "intervals": intervals},
+                                    file="intervals argument", prefix="ocp.")
+    if upd:
+        ex = ex.model_copy(update=upd)
+    ex.check_robot(robot.config)
     ppath = ex.patient_path()
     patient = load_patient_config(ppath) if ppath is not None else None
     mode = mode or ex.mode
     reference = ex.build_reference()
-    lim = ex.limits_for(robot.limits)
+    lim = ex.limits_for(robot.limits, robot_file=robot.config.source)
     pjson = patient.model_dump_json() if patient is not None else "none"
     return OcpProblem(
         robot=robot, reference=reference, mode=mode, limits=lim,
@@ -194,7 +214,9 @@ def plan_exercise(source: str | Path | PlanningExercise, *, mode: str | None = N
     robot : Robot, optional
         Reuse a loaded robot.
     limits : dict, optional
-        Limit overrides on top of the exercise's (``None`` drops a limit, not the stroke).
+        Further limits (same keys as ``limits:``, SI); they may only tighten the robot's
+        (``None`` only where the robot file has no such limit), and where the exercise gives
+        the same limit the stricter holds.
     intervals : int, optional
         Number of OCP intervals (default the exercise's ``ocp.intervals``).
     warm_start : Plan, optional
@@ -225,6 +247,8 @@ def plan_exercise(source: str | Path | PlanningExercise, *, mode: str | None = N
     """
     ex = source if isinstance(source, PlanningExercise) else load_exercise(source)
     problem, ex = build_problem(ex, mode=mode, robot=robot, limits=limits, intervals=intervals)
+    if rate is not None:
+        rate = validate_model(VerifyOptions, {"rate": rate}, file="rate argument").rate
     rate = rate or ex.verify.rate
     check_feasibility(problem, rate=rate)
     previous = warm_start.solution if warm_start is not None else None

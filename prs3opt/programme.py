@@ -33,12 +33,26 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
-from prs3opt.config import PatientConfig, load_patient_config, read_yaml, resolve_config
+from prs3opt.config import (
+    Count,
+    Name,
+    Number,
+    PatientConfig,
+    Ref,
+    Text,
+    expect_kind,
+    load_patient_config,
+    load_robot_config,
+    read_yaml,
+    resolve_config,
+    validate_model,
+)
 from prs3opt.exceptions import ConfigError
-from prs3opt.session import SessionConfig, _format_errors, load_session
-from prs3opt.units import to_deg, to_si
+from prs3opt.exercise import LimitOverrides, check_tightens, combine_overrides
+from prs3opt.session import SessionConfig, load_session
+from prs3opt.units import DEG, SPEED_MAX, to_deg, to_si
 
 __all__ = [
     "ProgrammeConfig",
@@ -52,36 +66,43 @@ __all__ = [
     "write_programme",
 ]
 
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+#: Largest progression of an end range per session, and largest margin, rad (10 deg: the
+#: default patient's whole dorsiflexion working range is 16 deg; a step of 10 "rad" is one
+#: in degrees).
+STEP_MAX = 10.0 * DEG
+#: Largest progression of a speed per session, rad/s (30 deg/s).
+SPEED_STEP_MAX = 30.0 * DEG
 
 
 class ProgrammeConfig(BaseModel):
     """A programme: a template session repeated with progressing ranges and speeds (SI)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
-    name: str = "programme"
-    description: str = ""
-    session: str
+    name: Name = "programme"
+    description: Text = ""
+    session: Ref
     """The template session (name under configs/sessions or path)."""
-    patient: str | None = None
+    patient: Ref | None = None
     """Patient (default the session's)."""
-    weeks: Annotated[int, Field(ge=1, le=104)] = 1
+    weeks: Annotated[Count, Field(ge=1, le=104)] = 1
     """Number of weeks."""
-    sessions_per_week: Annotated[int, Field(ge=1, le=14)] = 3
+    sessions_per_week: Annotated[Count, Field(ge=1, le=14)] = 3
     """Sessions per week."""
-    start: Annotated[float, Field(gt=0, le=1)] = 1.0
+    start: Annotated[Number, Field(gt=0, le=1)] = 1.0
     """First session's ranges as a fraction of the template's (file: ``start_percent``)."""
-    range_step: NonNegative = 0.0
+    range_step: Annotated[Number, Field(ge=0, le=STEP_MAX)] = 0.0
     """Growth of every end range per session, rad (file: ``range_step_deg``)."""
-    speed_step: NonNegative = 0.0
+    speed_step: Annotated[Number, Field(ge=0, le=SPEED_STEP_MAX)] = 0.0
     """Growth of every movement's speed per session, rad/s (file: ``speed_step_deg_s``)."""
-    speed_max: Positive | None = None
+    speed_max: Annotated[Number, Field(gt=0, le=SPEED_MAX)] | None = None
     """Largest movement speed, rad/s (file: ``speed_max_deg_s``; default the session's
     speed limit, or no cap beyond the robot's own limits)."""
-    limit_margin: NonNegative = 0.5 * 3.141592653589793 / 180
+    limit_margin: Annotated[Number, Field(ge=0, le=STEP_MAX)] = 0.5 * DEG
     """Distance kept inside the patient's working range, rad (file: ``limit_margin_deg``)."""
+    limits: LimitOverrides = LimitOverrides()
+    """Limits for every session (as a session's ``limits:``); they may only tighten the
+    robot's, and where the template session gives one too, the stricter holds."""
     source: str = Field(default="<memory>", exclude=True)
 
 
@@ -122,10 +143,7 @@ class ProgrammeSession:
 
 def working_limits(patient: PatientConfig) -> dict[str, float]:
     """The patient's working limit in each anatomical direction, rad (all positive)."""
-    (a_lo, a_hi), (b_lo, b_hi) = patient.angle_bounds()
-    right = patient.side == "right"
-    return {"dorsiflexion": -b_lo, "plantarflexion": b_hi,
-            "inversion": a_hi if right else -a_lo, "eversion": -a_lo if right else a_hi}
+    return patient.working_limits()
 
 
 @dataclass(frozen=True)
@@ -189,8 +207,10 @@ class Programme:
                 items.append(item.model_copy(update=upd))
                 ranges.append(rng)
                 speeds.append(v)
+            limits = LimitOverrides.model_validate(combine_overrides(
+                self.template.limits.overrides(), c.limits.overrides()))
             cfg = self.template.model_copy(update={
-                "name": f"{c.name} {label}", "items": items,
+                "name": f"{c.name} {label}", "items": items, "limits": limits,
                 "patient": self.patient.source,
                 "description": f"{c.name}: {label} of {self.count}."
                                + (f" {self.template.description}" if self.template.description
@@ -217,14 +237,23 @@ class Programme:
         return rows
 
 
+def _from_dict(data: dict[str, Any], file: str
+               ) -> tuple[ProgrammeConfig, dict[str, tuple[str, float, str]]]:
+    si, renamed = to_si(data, file=file, context="programme")
+    cfg = validate_model(ProgrammeConfig, si, file=file, renamed=renamed, units=True)
+    return cfg.model_copy(update={"source": file}), renamed
+
+
 def programme_from_dict(data: dict[str, Any], *, file: str = "<memory>") -> ProgrammeConfig:
-    """Validate a programme mapping (therapist or SI units)."""
-    si, renamed = to_si(data, file=file)
-    try:
-        cfg = ProgrammeConfig.model_validate(si)
-    except ValidationError as exc:
-        raise ConfigError(_format_errors(exc, file, renamed)) from None
-    return cfg.model_copy(update={"source": file})
+    """Validate a programme mapping in the units of a programme file (``_deg``, ``_deg_s``,
+    ``_percent``).
+
+    Raises
+    ------
+    ConfigError
+        Naming the key as written, the value in the file's unit and what is allowed.
+    """
+    return _from_dict(data, file)[0]
 
 
 def load_programme(ref: str | Path | ProgrammeConfig) -> Programme:
@@ -234,15 +263,18 @@ def load_programme(ref: str | Path | ProgrammeConfig) -> Programme:
     Raises
     ------
     ConfigError
-        On an invalid programme, session or patient file.
+        On an invalid programme, session or patient file, or a limit that would loosen the
+        robot's.
     """
+    renamed: dict[str, tuple[str, float, str]] = {}
     if isinstance(ref, ProgrammeConfig):
         cfg = ref
     else:
         path = resolve_config(ref, "programmes")
         data = read_yaml(path)
+        expect_kind(data, "programme", str(path))
         data.setdefault("name", path.stem)
-        cfg = programme_from_dict(data, file=str(path))
+        cfg, renamed = _from_dict(data, str(path))
     folder = None if cfg.source == "<memory>" else Path(cfg.source).parent
     try:
         template = load_session(resolve_config(cfg.session, "sessions", relative_to=folder))
@@ -254,6 +286,11 @@ def load_programme(ref: str | Path | ProgrammeConfig) -> Programme:
         patient = load_patient_config(ppath)
     except ConfigError as exc:
         raise ConfigError(f"{cfg.source}: patient: {exc}") from None
+    robot = load_robot_config(template.robot_path())
+    check_tightens(cfg.limits.overrides(), robot.limits, file=cfg.source,
+                   robot_file=robot.source,
+                   renamed={k.removeprefix("limits."): v for k, v in renamed.items()
+                            if k.startswith("limits.")})
     return Programme(cfg, template, patient)
 
 

@@ -42,14 +42,39 @@ from typing import Annotated, Any, Literal
 
 import casadi as ca
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from prs3opt.config import PatientConfig, load_patient_config, read_yaml, resolve_config
+from prs3opt.budgets import (
+    MAX_ITEM_REPETITIONS,
+    MAX_ITEMS,
+    MAX_TEXT_LENGTH,
+    check_duration,
+    check_samples,
+)
+from prs3opt.config import (
+    Count,
+    Name,
+    Number,
+    PatientConfig,
+    Ref,
+    RobotConfig,
+    Text,
+    TimeSpan,
+    expect_kind,
+    load_patient_config,
+    load_robot_config,
+    read_yaml,
+    resolve_config,
+    validate_model,
+)
+from prs3opt.config_errors import validate_value
 from prs3opt.exceptions import ConfigError, VerificationError
 from prs3opt.exercise import (
+    CheckRate,
     CircumductionSpec,
     ExpressionSpec,
     HoldSpec,
+    Intervals,
     LimitOverrides,
     OcpOptions,
     PlanningExercise,
@@ -58,6 +83,8 @@ from prs3opt.exercise import (
     SequenceSpec,
     SineSpec,
     VerifyOptions,
+    check_tightens,
+    combine_overrides,
     load_exercise,
 )
 from prs3opt.load import Load
@@ -65,7 +92,7 @@ from prs3opt.ocp import OcpProblem, time_invariant_load
 from prs3opt.plan import CSV_COLUMNS, Plan, plan_exercise
 from prs3opt.reference import Reference
 from prs3opt.robot import Robot, load_robot
-from prs3opt.units import SUFFIXES, platform_angles, to_deg, to_si
+from prs3opt.units import ANGLE_MAX, SPEED_MAX, platform_angles, to_deg, to_si
 from prs3opt.verify import Verification, verify
 
 __all__ = [
@@ -78,6 +105,7 @@ __all__ = [
     "SessionPlan",
     "load_session",
     "session_from_dict",
+    "check_session",
     "movement_reference",
     "scale_reference",
     "plan_session",
@@ -96,14 +124,18 @@ _RAMP_PEAK = 1.875
 #: Shortest ramp, s.
 _RAMP_MIN = 0.4
 
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-Fraction = Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]
-Angle = Annotated[float, Field(ge=0, le=math.pi / 2, allow_inf_nan=False)]
+#: A warm-up amplitude, a fraction in (0, 1] (``_percent`` in files).
+Fraction = Annotated[Number, Field(gt=0, le=1)]
+#: An end range, rad: 0 (unused) up to 90 deg (:data:`prs3opt.units.ANGLE_MAX`).
+Angle = Annotated[Number, Field(ge=0, le=ANGLE_MAX)]
+#: An angular speed, rad/s: above 0, at most 360 deg/s (:data:`prs3opt.units.SPEED_MAX`).
+Speed = Annotated[Number, Field(gt=0, le=SPEED_MAX)]
+#: Warm-up amplitudes: at most 20.
+Warmup = Annotated[list[Fraction], Field(max_length=20)]
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class SessionItem(_Model):
@@ -112,9 +144,9 @@ class SessionItem(_Model):
     Angles in rad, speeds in rad/s, times in s (files may use ``_deg``, ``_deg_s``).
     """
 
-    name: str | None = None
+    name: Name | None = None
     """Shown in the report (default: the movement or the exercise's name)."""
-    exercise: str | dict[str, Any] | None = None
+    exercise: Ref | dict[str, Any] | None = None
     """An exercise file (name under configs/exercises or path) or an inline exercise (SI)."""
     movement: Literal["dorsiflexion_plantarflexion", "inversion_eversion",
                       "circumduction"] | None = None
@@ -127,19 +159,19 @@ class SessionItem(_Model):
     """Sole inward at the end range, rad."""
     eversion: Angle = 0.0
     """Sole outward at the end range, rad."""
-    speed: Positive | None = None
+    speed: Speed | None = None
     """Peak angular speed of the movement, rad/s (required for a movement)."""
-    hold_s: NonNegative = 0.0
+    hold_s: TimeSpan = 0.0
     """Hold at each end range, s (movements only)."""
-    turns: Annotated[int, Field(ge=1, le=20)] = 2
+    turns: Annotated[Count, Field(ge=1, le=20)] = 2
     """Circumduction: turns per repetition."""
-    repetitions: Annotated[int, Field(ge=1, le=200)] | None = None
+    repetitions: Annotated[Count, Field(ge=1, le=MAX_ITEM_REPETITIONS)] | None = None
     """Repetitions (default: the exercise file's, or 1); warm-up repetitions included."""
-    rest_between_s: NonNegative | None = None
+    rest_between_s: TimeSpan | None = None
     """Rest at the rest pose between repetitions, s (default: the exercise's, or 0)."""
-    rest_after_s: NonNegative | None = None
+    rest_after_s: TimeSpan | None = None
     """Rest after this item, s (default: the session's ``rest_between_items_s``)."""
-    warmup: list[Fraction] | None = None
+    warmup: Warmup | None = None
     """Amplitudes of the first repetitions as fractions (file: ``warmup_percent``);
     default the session's."""
     mode: Literal["track", "time_optimal", "shaped"] | None = None
@@ -191,34 +223,37 @@ class SessionItem(_Model):
 class SessionConfig(_Model):
     """A session: robot, patient, planning options, rests, warm-up and items (SI)."""
 
-    name: str = "session"
-    description: str = ""
-    robot: str = "paper"
+    name: Name = "session"
+    description: Text = ""
+    robot: Ref = "paper"
     """Robot config name or path."""
-    patient: str = "default"
+    patient: Ref = "default"
     """Patient config name or path."""
     mode: Literal["track", "time_optimal", "shaped"] = "shaped"
     """Planning mode of every item (an item may override it)."""
-    warmup: list[Fraction] = []
+    warmup: Warmup = []
     """Amplitudes of each item's first repetitions (file: ``warmup_percent: [50, 75]``)."""
-    rest_start_s: NonNegative = 1.0
+    rest_start_s: TimeSpan = 1.0
     """Rest at the rest pose before the first item, s."""
-    rest_between_items_s: NonNegative = 3.0
+    rest_between_items_s: TimeSpan = 3.0
     """Rest between items, s (an item's ``rest_after_s`` overrides it)."""
-    rest_end_s: NonNegative = 1.0
+    rest_end_s: TimeSpan = 1.0
     """Rest after the last item, s."""
-    speed_limit: Positive | None = None
+    speed_limit: Speed | None = None
     """The therapist's largest platform angular speed for the whole session, rad/s
     (file: ``speed_limit_deg_s``)."""
     limits: LimitOverrides = LimitOverrides()
-    """Overrides of the robot's limits for the whole session (SI, same keys as the robot's)."""
-    intervals: Annotated[int, Field(ge=10, le=4000)] | None = None
+    """Limits for the whole session (the robot's keys, SI; in a file the angle and angular
+    speed keys carry their unit: ``platform_speed_deg_s``); they may only tighten the
+    robot's."""
+    intervals: Intervals | None = None
     """OCP intervals per planned repetition (default: 5 per second, 30 to 200)."""
-    rate: Annotated[float, Field(ge=1000, le=1e6)] = 1000.0
+    rate: CheckRate = 1000.0
     """Dense verification rate, Hz."""
-    items: Annotated[list[SessionItem], Field(min_length=1)]
+    items: Annotated[list[SessionItem], Field(min_length=1, max_length=MAX_ITEMS)]
     """The items, in order."""
-    notes: list[str] = []
+    notes: Annotated[list[Annotated[str, Field(max_length=MAX_TEXT_LENGTH)]],
+                     Field(max_length=1000)] = []
     """Notes for the report (e.g. a programme's ranges clipped to the patient's limits)."""
     source: str = Field(default="<memory>", exclude=True)
 
@@ -236,74 +271,86 @@ class SessionConfig(_Model):
 
 
 # ====================================================================== loading
-def _format_errors(exc: ValidationError, file: str, renamed: dict[str, tuple[str, float]]
-                   ) -> str:
-    lines = []
-    for err in exc.errors(include_url=False):
-        loc = ".".join(str(x) for x in err["loc"] if not str(x).startswith("function-"))
-        msg = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
-        value = err.get("input")
-        shown_loc, factor = renamed.get(loc, (None, 1.0))
-        if shown_loc is None:
-            shown_loc = _pretty(loc)
-        else:
-            suffix = next(s for s in SUFFIXES if shown_loc.endswith(s))
-            unit = SUFFIXES[suffix][2]
-            if isinstance(value, int | float) and not isinstance(value, bool):
-                value = f"{value / factor:g} {unit}"
-            msg = msg.replace("1.5707963267948966", "90 degrees")
-        got = "" if err["type"] == "missing" else f" (got {value!r})"
-        lines.append(f"{file}: {shown_loc or '<top>'}: {msg}{got}")
-    return "; ".join(lines[:5]) + (f"; and {len(lines) - 5} more" if len(lines) > 5 else "")
-
-
-def _pretty(loc: str) -> str:
-    parts = loc.split(".")
-    out = ""
-    for p in parts:
-        out += f"[{p}]" if p.isdigit() else (f".{p}" if out else p)
-    return out
+def _from_dict(data: dict[str, Any], file: str
+               ) -> tuple[SessionConfig, dict[str, tuple[str, float, str]]]:
+    si, renamed = to_si(data, file=file, skip=("exercise",), context="session")
+    cfg = validate_model(SessionConfig, si, file=file, renamed=renamed, units=True)
+    return cfg.model_copy(update={"source": file}), renamed
 
 
 def session_from_dict(data: dict[str, Any], *, file: str = "<memory>") -> SessionConfig:
-    """Validate a session mapping in therapist or SI units.
+    """Validate a session mapping in the units of a session file (``_deg``, ``_deg_s``,
+    ``_percent``; times in ``_s``).
 
     Raises
     ------
     ConfigError
         Naming the file, the key path as written (``items[1].plantarflexion_deg``), the
-        value in the file's unit and what is allowed.
+        value in the file's unit and what is allowed; a bare angle or speed (``speed: 20``)
+        with a hint.
     """
-    si, renamed = to_si(data, file=file, skip=("exercise", "limits"))
-    try:
-        cfg = SessionConfig.model_validate(si)
-    except ValidationError as exc:
-        raise ConfigError(_format_errors(exc, file, renamed)) from None
-    return cfg.model_copy(update={"source": file})
+    return _from_dict(data, file)[0]
+
+
+def _limit_keys(renamed: dict[str, tuple[str, float, str]], prefix: str = "limits."
+                ) -> dict[str, tuple[str, float, str]]:
+    return {k.removeprefix(prefix): v for k, v in renamed.items() if k.startswith(prefix)}
+
+
+def check_session(cfg: SessionConfig, robot: RobotConfig, patient: PatientConfig, *,
+                  renamed: dict[str, tuple[str, float, str]] | None = None) -> None:
+    """Check a session against its robot and patient before anything is planned.
+
+    Its ``limits:`` may only tighten the robot file's, and no movement item may ask for
+    more than the patient's working range in any direction (the patient's range is the
+    patient's limit).
+
+    Raises
+    ------
+    ConfigError
+        Naming the key as written, the value, and the robot's or the patient's bound.
+    """
+    renamed = renamed or {}
+    check_tightens(cfg.limits.overrides(), robot.limits, file=cfg.source,
+                   robot_file=robot.source, renamed=_limit_keys(renamed))
+    working = patient.working_limits()
+    for k, item in enumerate(cfg.items):
+        for direction, r in item.ranges().items():
+            if r > working[direction] * (1 + 1e-12):
+                key = renamed.get(f"items.{k}.{direction}", (f"items[{k}].{direction}",))[0]
+                raise ConfigError(
+                    f"{cfg.source}: {key}: {to_deg(r):.4g} deg is beyond the patient's working"
+                    f" limit of {to_deg(working[direction]):.4g} deg in {direction}"
+                    f" ({patient.source}: range_of_motion x working_fraction); the patient's"
+                    " range is the limit: ask for at most that")
 
 
 def load_session(ref: str | Path) -> SessionConfig:
     """Load a session file by path or by name under ``configs/sessions``.
 
-    Its robot and patient files must exist; the items' exercise files are resolved when
-    the session is planned.
+    Its robot and patient files must exist, its limits may only tighten the robot's and
+    its movements stay within the patient's working range (:func:`check_session`); the
+    items' exercise files are resolved when the session is planned.
 
     Raises
     ------
     ConfigError
-        On a missing file, invalid YAML, an unknown key or a bad value (in the file's words).
+        On a missing file, invalid YAML, an unknown key or a bad value (in the file's
+        words), a limit that would loosen the robot's, or a range beyond the patient's.
     """
     path = resolve_config(ref, "sessions")
     data = read_yaml(path)
+    expect_kind(data, "session", str(path))
     data.setdefault("name", path.stem)
-    cfg = session_from_dict(data, file=str(path))
+    cfg, renamed = _from_dict(data, str(path))
+    found = {}
     for what, fn in (("robot", cfg.robot_path), ("patient", cfg.patient_path)):
         try:
-            fn()
+            found[what] = fn()
         except ConfigError as exc:
             raise ConfigError(f"{path}: {what}: {exc}") from None
+    check_session(cfg, load_robot_config(found["robot"]), load_patient_config(found["patient"]),
+                  renamed=renamed)
     return cfg
 
 
@@ -695,9 +742,15 @@ def _intervals(session: SessionConfig, duration: float, override: int | None) ->
 
 def _item_exercise(session: SessionConfig, k: int, item: SessionItem, side: str,
                    robot_file: str, patient_file: str) -> tuple[PlanningExercise, int, float]:
-    """The item's exercise for one repetition at 100 %, its repetitions and rest between."""
+    """The item's exercise for one repetition at 100 %, its repetitions and rest between.
+
+    The item's exercise's limits and the session's may only tighten the session robot's;
+    where both give a limit, the stricter holds (and the lower speed limit).
+    """
     file = session.source
     where = f"items[{k}]"
+    robot_cfg = load_robot_config(robot_file)
+    limits_at = (file, f"{where}.exercise.limits.")
     if item.movement is not None:
         spec = movement_reference(item, side)
         ex = PlanningExercise(name=item.label(), reference=spec, source=file)
@@ -708,21 +761,21 @@ def _item_exercise(session: SessionConfig, k: int, item: SessionItem, side: str,
             ex = load_exercise(path)
         except ConfigError as exc:
             raise ConfigError(f"{file}: {where}.exercise: {exc}") from None
+        limits_at = (ex.source, "limits.")
         reps = item.repetitions or ex.repetitions
         between = ex.rest.between if item.rest_between_s is None else item.rest_between_s
     else:
-        from prs3opt.config import format_validation_error
-
-        try:
-            ex = PlanningExercise.model_validate(
-                item.exercise, context={"file": file, "prefix": f"{where}.exercise."})
-        except ValidationError as exc:
-            raise ConfigError(format_validation_error(exc, file, f"{where}.exercise.")) from None
+        ex = validate_model(PlanningExercise, item.exercise, file=file,
+                            prefix=f"{where}.exercise.")
         ex = ex.model_copy(update={"source": file})
         reps = item.repetitions or ex.repetitions
         between = ex.rest.between if item.rest_between_s is None else item.rest_between_s
-    limits = LimitOverrides.model_validate({**ex.limits.overrides(),
-                                            **session.limits.overrides()})
+    check_tightens(ex.limits.overrides(), robot_cfg.limits, file=limits_at[0],
+                   prefix=limits_at[1], robot_file=robot_cfg.source)
+    check_tightens(session.limits.overrides(), robot_cfg.limits, file=file,
+                   robot_file=robot_cfg.source)
+    limits = LimitOverrides.model_validate(combine_overrides(ex.limits.overrides(),
+                                                             session.limits.overrides()))
     speeds = [s for s in (ex.speed_limit, session.speed_limit) if s is not None]
     ex = ex.model_copy(update={
         "robot": robot_file, "patient": patient_file, "mode": item.mode or session.mode,
@@ -730,6 +783,24 @@ def _item_exercise(session: SessionConfig, k: int, item: SessionItem, side: str,
         "speed_limit": min(speeds) if speeds else None,
         "verify": VerifyOptions(rate=session.rate)})
     return ex, reps, between
+
+
+def _check_budget(session: SessionConfig, items: list[tuple[PlanningExercise, int, float]],
+                  robot: RobotConfig) -> None:
+    """The whole session (every repetition at full range, every rest) within the duration
+    budget, and its dense check and setpoint stream within the samples budget."""
+    total = session.rest_start_s + session.rest_end_s
+    for k, (ex, reps, between) in enumerate(items):
+        total += reps * ex.duration() + (reps - 1) * between
+        if k < len(items) - 1:
+            after = session.items[k].rest_after_s
+            total += session.rest_between_items_s if after is None else after
+    n = sum(reps for _, reps, _ in items)
+    what = f"the session ({len(items)} items, {n} repetitions, with their rests)"
+    check_duration(total, f"{session.source}: items", what)
+    check_samples(total, session.rate, f"{session.source}: rate", "its dense check")
+    check_samples(total, robot.drive.control_rate, f"{session.source}: items",
+                  f"its setpoint stream ({robot.source}: drive.control_rate)")
 
 
 def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = None,
@@ -770,9 +841,12 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
 
     t_start = time.perf_counter()
     session = source if isinstance(source, SessionConfig) else load_session(source)
+    if intervals is not None:
+        intervals = validate_value(Intervals, intervals, where="intervals argument")
     robot_file, patient_file = str(session.robot_path()), str(session.patient_path())
     robot = robot or load_robot(robot_file)
     patient = load_patient_config(patient_file)
+    check_session(session, robot.config, patient)
 
     # the repetitions, item by item: (item, rep, scale, exercise)
     jobs: list[tuple[int, list[float], float, PlanningExercise]] = []
@@ -783,6 +857,8 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
         warm = list(warm)[: max(reps - 1, 0)]
         scales = warm + [1.0] * (reps - len(warm))
         jobs.append((k, scales, between, ex))
+    _check_budget(session, [(ex, len(sc), between) for _, sc, between, ex in jobs],
+                  robot.config)
 
     pose0: np.ndarray | None = None
     planned: dict[tuple[int, float], Plan] = {}

@@ -1,20 +1,28 @@
-"""Therapist units: degrees, degrees per second, percent, seconds and repetitions -> SI.
+"""Units that cannot be mistaken: the unit of every angle and angular speed is in its key.
 
-Session and programme files may give values in the units a therapist thinks in. A key's
-suffix names its unit, and the value is converted once, when the file is loaded
-(:func:`to_si`); inside prs3opt everything is SI (rad, rad/s, s, fractions):
+Patient, session and programme files are written by therapists, who think in degrees. In
+those files an angle, an angular speed or a fraction carries its unit in its key's suffix,
+and the value is converted once, when the file is loaded (:func:`to_si`); inside prs3opt
+everything is SI (rad, rad/s, s, fractions):
 
 ==============  ============================  =====================================
 suffix          unit in the file              stored as (key without the suffix)
 ==============  ============================  =====================================
 ``_deg``        degrees                       radians
+``_rad``        radians                       radians
 ``_deg_s``      degrees per second            radians per second
+``_rad_s``      radians per second            radians per second
 ``_percent``    percent                       fraction (50 -> 0.5)
 ==============  ============================  =====================================
 
-Times stay in seconds and keep their ``_s`` suffix (``hold_s``, ``rest_after_s``);
-``repetitions`` are counts. A number or a list of numbers may be converted; anything else
-is a :class:`~prs3opt.exceptions.ConfigError` naming the file and the key path.
+Times are in seconds and their keys end in ``_s`` already (``hold_s``, ``rest_after_s``);
+``repetitions`` are counts. The keys of :data:`QUANTITIES` *must* carry a suffix of their
+kind: a bare ``dorsiflexion: 10`` is refused with a hint (``did you mean dorsiflexion_deg:
+10?``), because 10 could be degrees or radians and the two differ 57-fold. Exercise files
+are for engineers and stay in SI without suffixes (see docs/planning.md).
+
+Plausibility bounds (:data:`ROM_MIN`, :data:`ANGLE_MAX`, :data:`SPEED_MAX`) are applied by
+the models, in SI; they refuse what is clearly the other unit and they choose the hint.
 
 The anatomical helpers map a foot's angles to the platform's and back (MODEL.md and
 :class:`~prs3opt.config.PatientConfig`): plantarflexion is beta > 0 and dorsiflexion
@@ -33,10 +41,16 @@ from prs3opt.exceptions import ConfigError
 __all__ = [
     "DEG",
     "SUFFIXES",
+    "KINDS",
+    "QUANTITIES",
+    "ROM_MIN",
+    "ANGLE_MAX",
+    "SPEED_MAX",
     "deg",
     "deg_s",
     "to_deg",
     "to_si",
+    "file_keys",
     "platform_angles",
     "anatomical_angles",
 ]
@@ -44,12 +58,48 @@ __all__ = [
 #: One degree in radians.
 DEG = math.pi / 180.0
 
-#: Therapist suffix -> (factor to SI, SI unit, what the file's unit is called). Longest first.
+#: Suffix -> (factor to SI, SI unit, the file's unit as shown in messages). Longest first.
 SUFFIXES: dict[str, tuple[float, str, str]] = {
-    "_deg_s": (DEG, "rad/s", "degrees per second"),
-    "_deg": (DEG, "rad", "degrees"),
-    "_percent": (0.01, "", "percent"),
+    "_deg_s": (DEG, "rad/s", "deg/s"),
+    "_rad_s": (1.0, "rad/s", "rad/s"),
+    "_deg": (DEG, "rad", "deg"),
+    "_rad": (1.0, "rad", "rad"),
+    "_percent": (0.01, "", "%"),
 }
+
+#: Kind of quantity -> the suffixes it may carry.
+KINDS: dict[str, tuple[str, ...]] = {
+    "angle": ("_deg", "_rad"),
+    "angular_speed": ("_deg_s", "_rad_s"),
+    "fraction": ("_percent",),
+}
+
+#: The keys (SI names) of patient, session and programme files that must carry a unit.
+QUANTITIES: dict[str, str] = {
+    "dorsiflexion": "angle", "plantarflexion": "angle", "inversion": "angle",
+    "eversion": "angle", "range_step": "angle", "limit_margin": "angle",
+    "link_angle_max": "angle", "spherical_cone": "angle",
+    "speed": "angular_speed", "speed_limit": "angular_speed", "speed_step": "angular_speed",
+    "speed_max": "angular_speed", "platform_speed": "angular_speed",
+    "warmup": "fraction", "start": "fraction",
+}
+
+#: Smallest anatomical range of motion in one direction, rad (2 deg). A goniometer reads in
+#: 1-2 deg steps and repeated clinical measurements of the ankle differ by several degrees
+#: (e.g. Youdas et al., Arch Phys Med Rehabil 1993; Konor et al., Int J Sports Phys Ther
+#: 2012): a smaller range is not a measurement, and 0.35 "deg" is a range in radians.
+ROM_MIN = 2.0 * DEG
+#: Largest ankle angle in any direction, rad (90 deg). The normal ranges are 20 deg
+#: dorsiflexion, 50 deg plantarflexion, 35 deg inversion and 15 deg eversion (AAOS; Greene
+#: and Heckman, The Clinical Measurement of Joint Motion, 1994); no ankle reaches 90 deg,
+#: and 10 "rad" (573 deg) is a range in degrees.
+ANGLE_MAX = 90.0 * DEG
+#: Largest angular speed of the foot plate, rad/s (360 deg/s, a turn per second). The
+#: ankle's fastest motion in walking, at push-off, is a few hundred deg/s (Winter,
+#: Biomechanics and Motor Control of Human Movement); passive-motion devices move at a
+#: fraction of a degree to a few degrees per second (14-230 deg/min for the Artromot E2) and
+#: robot therapy at tens of deg/s; 15 "rad/s" (860 deg/s) is a speed in deg/s.
+SPEED_MAX = 360.0 * DEG
 
 
 def deg(value: float) -> float:
@@ -67,10 +117,21 @@ def to_deg(value: float) -> float:
     return float(value) / DEG
 
 
-def _convert(value: Any, factor: float, what: str, where: str) -> Any:
+def file_keys(name: str) -> tuple[str, ...]:
+    """The keys a file may use for the SI field ``name`` (``speed`` -> ``speed_deg_s``,
+    ``speed_rad_s``); the name itself for a field that needs no unit."""
+    kind = QUANTITIES.get(name)
+    return (name,) if kind is None else tuple(name + s for s in KINDS[kind])
+
+
+_WORDS = {"deg": "degrees", "deg/s": "degrees per second", "rad": "radians",
+          "rad/s": "radians per second", "%": "percent"}
+
+
+def _convert(value: Any, factor: float, unit: str, where: str) -> Any:
     def one(v: Any, at: str) -> float:
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise ConfigError(f"{at}: expected a finite number of {what} (got {v!r})")
+            raise ConfigError(f"{at}: expected a finite number of {_WORDS[unit]} (got {v!r})")
         return float(v) * factor
 
     if isinstance(value, list | tuple):
@@ -78,9 +139,43 @@ def _convert(value: Any, factor: float, what: str, where: str) -> Any:
     return one(value, where)
 
 
-def to_si(data: Any, *, file: str = "<config>", prefix: str = "",
-          skip: Iterable[str] = ()) -> tuple[Any, dict[str, tuple[str, float]]]:
-    """Convert every therapist-unit key of a mapping (recursively) to SI.
+def _fmt(v: float) -> str:
+    return f"{v:.4g}"
+
+
+def _plausible(base: str, kind: str, si: float, context: str) -> bool:
+    if kind == "angle":
+        lo = ROM_MIN if context == "patient" else 0.0
+        return lo <= si <= ANGLE_MAX
+    return 0.0 < si <= SPEED_MAX
+
+
+def _hint(base: str, kind: str, value: Any, context: str) -> str:
+    """How a bare value of a unit-bearing key should be written."""
+    keys = file_keys(base)
+    if kind == "fraction":
+        if isinstance(value, list) and all(isinstance(v, int | float) for v in value):
+            pct = [_fmt(100 * v) if v <= 1 else _fmt(v) for v in value]
+            return f"did you mean {keys[0]}: [{', '.join(pct)}]?"
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return f"did you mean {keys[0]}: {_fmt(100 * value if value <= 1 else value)}?"
+        return f"write {keys[0]}"
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return f"write {keys[0]} or {keys[1]}"
+    as_deg = _plausible(base, kind, value * DEG, context)
+    as_rad = _plausible(base, kind, value, context)
+    if as_deg and not as_rad:
+        return f"did you mean {keys[0]}: {_fmt(value)}?"
+    if as_rad and not as_deg:
+        return f"did you mean {keys[0]}: {_fmt(value / DEG)} ({_fmt(value)} read as radians)?"
+    if as_deg and as_rad:
+        return f"did you mean {keys[0]}: {_fmt(value)} or {keys[1]}: {_fmt(value)}?"
+    return f"write {keys[0]} or {keys[1]}"
+
+
+def to_si(data: Any, *, file: str = "<config>", prefix: str = "", skip: Iterable[str] = (),
+          context: str = "session") -> tuple[Any, dict[str, tuple[str, float, str]]]:
+    """Convert every unit-suffixed key of a mapping (recursively) to SI; refuse bare ones.
 
     Parameters
     ----------
@@ -91,22 +186,25 @@ def to_si(data: Any, *, file: str = "<config>", prefix: str = "",
     prefix : str
         Key path of ``data`` inside the file (``"items[2]."``).
     skip : iterable of str
-        Keys whose values are left as they are (e.g. an inline SI exercise).
+        Keys whose values are left as they are (an inline SI exercise).
+    context : {"patient", "session", "programme"}
+        The kind of file (the plausible ranges of its hints).
 
     Returns
     -------
     converted : same type as ``data``
         The data with ``plantarflexion_deg: 15`` turned into ``plantarflexion: 0.2618``.
-    renamed : dict of str to (str, float)
+    renamed : dict of str to (str, float, str)
         SI key path (dotted, with ``.0`` indices, as pydantic reports it) -> the key path as
-        written in the file and the factor from the file's unit to SI, to report validation
-        errors in the file's words and units.
+        written in the file, the factor from the file's unit to SI and the file's unit, to
+        report validation errors in the file's words and units.
 
     Raises
     ------
     ConfigError
-        A non-numeric value under a unit suffix, or a key given both in SI and in
-        therapist units.
+        A bare value for a key of :data:`QUANTITIES` (with a hint), a non-numeric value
+        under a unit suffix, or one quantity given twice (``speed_deg_s`` and
+        ``speed_rad_s``).
 
     Examples
     --------
@@ -115,24 +213,34 @@ def to_si(data: Any, *, file: str = "<config>", prefix: str = "",
     {'speed': 0.314159..., 'hold_s': 2}
     """
     skip = set(skip)
-    renamed: dict[str, tuple[str, float]] = {}
+    renamed: dict[str, tuple[str, float, str]] = {}
 
     def walk(node: Any, path: str, dotted: str) -> Any:
         if isinstance(node, Mapping):
             out: dict[str, Any] = {}
+            given: dict[str, str] = {}
             for key, value in node.items():
                 k = str(key)
                 if k in skip:
                     out[k] = value
                     continue
-                for suffix, (factor, _unit, what) in SUFFIXES.items():
-                    if k.endswith(suffix) and len(k) > len(suffix):
-                        base = k[: -len(suffix)]
-                        if base in node:
-                            raise ConfigError(
-                                f"{file}: {path}{k}: give {base} (SI) or {k}, not both")
-                        out[base] = _convert(value, factor, what, f"{file}: {path}{k}")
-                        renamed[f"{dotted}{base}"] = (f"{path}{k}", factor)
+                if k in QUANTITIES:
+                    kind = QUANTITIES[k]
+                    what = {"angle": "an angle", "angular_speed": "an angular speed",
+                            "fraction": "a fraction"}[kind]
+                    raise ConfigError(
+                        f"{file}: {path}{k}: {value!r} has no unit; {what} here carries its"
+                        f" unit in its key ({' or '.join(file_keys(k))}):"
+                        f" {_hint(k, kind, value, context)}")
+                for suffix, (factor, _si, unit) in SUFFIXES.items():
+                    base = k[: -len(suffix)]
+                    if k.endswith(suffix) and suffix in KINDS.get(QUANTITIES.get(base, ""), ()):
+                        if base in given:
+                            raise ConfigError(f"{file}: {path}{k}: give {given[base]} or {k},"
+                                              " not both")
+                        given[base] = k
+                        out[base] = _convert(value, factor, unit, f"{file}: {path}{k}")
+                        renamed[f"{dotted}{base}"] = (f"{path}{k}", factor, unit)
                         break
                 else:
                     out[k] = walk(value, f"{path}{k}.", f"{dotted}{k}.")

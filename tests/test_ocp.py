@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from prs3opt.config import load_robot_config
 from prs3opt.exceptions import InfeasiblePlan
 from prs3opt.exercise import PlanningExercise
 from prs3opt.ocp import PiecewiseCubic
@@ -31,6 +32,19 @@ FORCE_ONLY = {"slider_jerk": None, "slider_acceleration": None, "slider_velocity
 @pytest.fixture(scope="module")
 def robot():
     return load_robot("paper")
+
+
+@pytest.fixture(scope="module")
+def force_only_robot():
+    return _robot_without(*FORCE_ONLY)  # the exercises that leave these limits out
+
+
+def _robot_without(*keys: str):
+    """The paper robot without some hardware limits (a robot file may leave them out; an
+    exercise may only tighten the robot's)."""
+    cfg = load_robot_config("paper")
+    return load_robot(cfg.model_copy(update={
+        "limits": cfg.limits.model_copy(update=dict.fromkeys(keys))}))
 
 
 def _exercise(mode: str, reference: dict, limits: dict | None = None, n: int = 100,
@@ -85,7 +99,8 @@ def test_range_of_motion_leaving_path_is_diagnosed(robot) -> None:
 
 
 @pytest.mark.slow
-def test_time_optimal_force_limit_binds_and_slows_down(robot) -> None:
+def test_time_optimal_force_limit_binds_and_slows_down(force_only_robot) -> None:
+    robot = force_only_robot
     free = plan_exercise(_exercise("time_optimal", LINE, {**FORCE_ONLY, "force_max": 80.0,
                                                           "force_min": -20.0}), robot=robot)
     peak = free.dense.F.max()
@@ -100,7 +115,8 @@ def test_time_optimal_force_limit_binds_and_slows_down(robot) -> None:
 
 
 
-def test_asymmetric_per_slider_force_limits(robot) -> None:
+def test_asymmetric_per_slider_force_limits(force_only_robot) -> None:
+    robot = force_only_robot
     free = plan_exercise(_exercise("time_optimal", LINE, {**FORCE_ONLY, "force_max": 80.0,
                                                           "force_min": -20.0}), robot=robot)
     hi = tuple(float(v) for v in 0.97 * free.dense.F.max(axis=0))
@@ -134,7 +150,8 @@ def test_speed_limit_binds_in_shaped_mode(robot) -> None:
 
 
 @pytest.mark.slow
-def test_time_optimal_agrees_with_independent_topp(robot) -> None:
+def test_time_optimal_agrees_with_independent_topp() -> None:
+    robot = _robot_without("slider_jerk")
     limits = {"slider_jerk": None}
     plan = plan_exercise(_exercise("time_optimal", LINE, limits, n=300), robot=robot)
     ref = plan.problem.reference

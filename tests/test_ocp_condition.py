@@ -15,6 +15,7 @@ import pytest
 
 import prs3opt.ocp as ocp
 from prs3opt import condition
+from prs3opt.config import load_robot_config
 from prs3opt.exceptions import InfeasiblePlan
 from prs3opt.exercise import PlanningExercise
 from prs3opt.plan import build_problem, plan_exercise
@@ -27,7 +28,16 @@ TILT = {"type": "expression", "duration": 2.0, "alpha": "0.25*sin(pi*t/2)**2",
 
 @pytest.fixture(scope="module")
 def robot():
-    return load_robot("paper")
+    # without its cone and condition limits: the exercises set them (or leave them out)
+    return _robot_without("spherical_cone", "condition_max")
+
+
+def _robot_without(*keys: str):
+    """The paper robot without some hardware limits (a robot file may leave them out; an
+    exercise may only tighten the robot's)."""
+    cfg = load_robot_config("paper")
+    return load_robot(cfg.model_copy(update={
+        "limits": cfg.limits.model_copy(update=dict.fromkeys(keys))}))
 
 
 def _exercise(limits: dict | None = None, reference: dict | None = None, mode: str = "track",
@@ -36,7 +46,7 @@ def _exercise(limits: dict | None = None, reference: dict | None = None, mode: s
     # condition number can bind
     return PlanningExercise.model_validate({
         "robot": "paper", "mode": mode, "reference": reference or TILT,
-        "limits": {"spherical_cone": None, **(limits or {})},
+        "limits": {"spherical_cone": None, "condition_max": 20.0, **(limits or {})},
         "ocp": {"intervals": 60, **ocp_options}})
 
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import prs3opt.ocp as ocp
+from prs3opt.config import load_robot_config
 from prs3opt.exercise import PlanningExercise
 from prs3opt.plan import build_problem, plan_exercise
 from prs3opt.robot import load_robot
@@ -120,8 +121,13 @@ def test_time_optimal_with_every_limit_passes_the_dense_check(robot) -> None:
 
 
 @pytest.mark.parametrize("transcription", ["bspline", "multiple_shooting_jerk"])
-def test_assembled_constraint_jacobian_matches_casadis(robot, peak, transcription) -> None:
+def test_assembled_constraint_jacobian_matches_casadis(peak, transcription) -> None:
     import casadi as ca
+
+    # the paper robot without its condition limit (an exercise may only tighten it)
+    cfg = load_robot_config("paper")
+    robot = load_robot(cfg.model_copy(update={
+        "limits": cfg.limits.model_copy(update={"condition_max": None})}))
 
     # every block of track mode (screening off), the condition number dropped: all affine
     ex = _exercise("track", {"force_max": 0.97 * peak, "condition_max": None},

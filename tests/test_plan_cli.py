@@ -64,9 +64,17 @@ def test_plan_writes_consistent_plan_and_setpoints(tmp_path: Path) -> None:
 
 
 def test_dropped_limits_give_null_margins_not_infinity(tmp_path: Path) -> None:
-    extra = "limits:\n  force_max: null\n  force_min: null\n  slider_jerk: null\n"
+    # a robot file without force and jerk limits (an exercise may not drop the robot's)
+    robot = (ROOT / "configs/robot/paper.yaml").read_text()
+    for key in ("force_min", "force_max", "slider_jerk"):
+        robot = "\n".join(line for line in robot.splitlines()
+                          if not line.strip().startswith(key + ":"))
+    (tmp_path / "free.yaml").write_text(robot + "\n")
+    ex = _write(tmp_path).read_text().replace(f"{ROOT}/configs/robot/paper.yaml",
+                                              str(tmp_path / "free.yaml"))
+    (tmp_path / "ex.yaml").write_text(ex)
     out = tmp_path / "out"
-    assert main(["plan", str(_write(tmp_path, extra)), "--out", str(out)]) == 0
+    assert main(["plan", str(tmp_path / "ex.yaml"), "--out", str(out)]) == 0
     text = (out / "report.json").read_text()
     assert "Infinity" not in text and "NaN" not in text
     report = json.loads(text)

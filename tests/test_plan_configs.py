@@ -66,13 +66,10 @@ def test_repetitions_need_a_closed_reference(tmp_path: Path) -> None:
 
 
 def test_inconsistent_force_override(tmp_path: Path) -> None:
-    from prs3opt.robot import load_robot
-
     p = _write(tmp_path, "robot: paper\nlimits: {force_min: 10, force_max: 5}\n"
                "reference: {type: hold, duration: 1}\n")
-    ex = load_exercise(p)
     with pytest.raises(ConfigError, match="force_min = 10 N must be less than force_max"):
-        ex.limits_for(load_robot("paper").limits)
+        load_exercise(p)  # refused at loading, against the robot's limits
 
 
 def test_motion_file_is_read_as_expression_reference(tmp_path: Path) -> None:
@@ -84,10 +81,11 @@ def test_motion_file_is_read_as_expression_reference(tmp_path: Path) -> None:
     np.testing.assert_allclose(q, [0.0, 0.2, 0.0], atol=1e-12)
 
 
-def test_null_drops_a_limit_but_not_the_stroke(tmp_path: Path) -> None:
+def test_tightened_limits_and_speed_limit_apply(tmp_path: Path) -> None:
     from prs3opt.robot import load_robot
 
-    p = _write(tmp_path, "robot: paper\nlimits: {slider_jerk: null, stroke_max: null}\n"
+    # configs/robot/paper.yaml: slider_jerk 60 m/s^3, stroke_max 0.35 m, platform_speed 3
+    p = _write(tmp_path, "robot: paper\nlimits: {slider_jerk: 30, stroke_max: 0.3}\n"
                "speed_limit: 0.5\nreference: {type: hold, duration: 1}\n")
     lim = load_exercise(p).limits_for(load_robot("paper").limits)
-    assert lim.slider_jerk is None and lim.stroke_max == 0.35 and lim.platform_speed == 0.5
+    assert lim.slider_jerk == 30 and lim.stroke_max == 0.3 and lim.platform_speed == 0.5

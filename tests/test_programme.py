@@ -68,8 +68,8 @@ def test_range_grows_as_configured_and_is_clipped_at_the_working_range(programme
 def test_left_foot_caps_are_anatomical(tmp_path, programme) -> None:
     (tmp_path / "left.yaml").write_text(yaml.safe_dump({
         "name": "left", "side": "left",
-        "range_of_motion": {"dorsiflexion": math.radians(20), "plantarflexion": math.radians(50),
-                            "inversion": math.radians(20), "eversion": math.radians(10),
+        "range_of_motion": {"dorsiflexion_deg": 20, "plantarflexion_deg": 50,
+                            "inversion_deg": 20, "eversion_deg": 10,
                             "working_fraction": 0.5}}))
     cfg = programme.config.model_copy(update={"patient": str(tmp_path / "left.yaml"),
                                               "source": str(tmp_path / "p.yaml")})
@@ -81,7 +81,7 @@ def test_left_foot_caps_are_anatomical(tmp_path, programme) -> None:
 
 
 def test_programme_file_errors_name_the_key() -> None:
-    with pytest.raises(ConfigError, match=r"p.yaml: range_step_deg: .*\(got '-1 degrees'\)"):
+    with pytest.raises(ConfigError, match=r"p.yaml: range_step_deg: .*\(got -1 deg\)"):
         programme_from_dict({"session": "default", "range_step_deg": -1}, file="p.yaml")
     with pytest.raises(ConfigError, match="weeks"):
         programme_from_dict({"session": "default", "weeks": 0}, file="p.yaml")

@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from prs3opt.exceptions import ConfigError, InfeasiblePlan, VerificationError
+from prs3opt.exceptions import ConfigError, InfeasiblePlan
 from prs3opt.exercise import PlanningExercise
 from prs3opt.session import (
     SessionItem,
@@ -60,14 +60,14 @@ def test_units_converter_refuses_text_and_double_keys() -> None:
     with pytest.raises(ConfigError, match=r"f.yaml: items\[0\].speed_deg_s: expected a finite"
                        r" number of degrees per second"):
         to_si({"items": [{"speed_deg_s": "fast"}]}, file="f.yaml")
-    with pytest.raises(ConfigError, match="give speed .SI. or speed_deg_s, not both"):
-        to_si({"speed": 0.3, "speed_deg_s": 20})
+    with pytest.raises(ConfigError, match="give speed_rad_s or speed_deg_s, not both"):
+        to_si({"speed_rad_s": 0.3, "speed_deg_s": 20})
 
 
 def test_validation_error_names_the_key_path_in_the_files_units() -> None:
     bad = {**SMALL, "items": [{**SMALL["items"][0], "plantarflexion_deg": 120}]}
     with pytest.raises(ConfigError, match=r"s.yaml: items\[0\].plantarflexion_deg: .*"
-                       r"\(got '120 degrees'\)"):
+                       r"\(got 120 deg\)"):
         session_from_dict(bad, file="s.yaml")
     unknown = {**SMALL, "items": [{**SMALL["items"][0], "hold_deg": 3}]}
     with pytest.raises(ConfigError, match=r"items\[0\].hold_deg: unknown key"):
@@ -212,17 +212,12 @@ def test_an_infeasible_item_is_named() -> None:
         plan_session(cfg, progress=False)
 
 
-def test_whole_session_is_checked_against_the_sessions_limits() -> None:
-    # the exercise file loosens the slider limits (speed 1 m/s), the session keeps the
-    # robot's (0.25 m/s): the tracked repetition passes its own check, the session must
-    # not
-    fast = {**QUICK, "reference": {"type": "sequence", "parts": [
-        {"type": "ramp", "duration": 0.3, "to": [0.0, 0.0, 0.35]},
-        {"type": "ramp", "duration": 0.3, "to": [0.0, 0.0, 0.0]}]},
-        "limits": {"slider_velocity": 1.0, "slider_acceleration": 50.0, "slider_jerk": 5000.0,
-                   "platform_speed": 20.0}}
+def test_an_item_may_not_loosen_the_robots_limits() -> None:
+    # the exercise file would loosen the slider speed (1 m/s against the paper robot's
+    # 0.25 m/s, configs/robot/paper.yaml): refused before anything is planned
+    fast = {**QUICK, "limits": {"slider_velocity": 1.0}}
     cfg = session_from_dict({"name": "fast", "patient": "default", "intervals": 40,
-                             "mode": "track",
                              "items": [{"exercise": fast}]}, file="fast.yaml")
-    with pytest.raises(VerificationError, match="slider_"):
+    with pytest.raises(ConfigError, match=r"fast.yaml: items\[0\].exercise.limits."
+                       r"slider_velocity: 1 m/s would loosen .* = 0.25 m/s"):
         plan_session(cfg, progress=False)

@@ -1,5 +1,5 @@
-# A default adult patient (right foot), SI units. Values are typical literature figures for
-# planning; replace them with the patient's own measurements.
+# A default adult patient (right foot): SI units, angles in degrees (the _deg keys). Values are
+# typical literature figures for planning; replace them with the patient's own measurements.
 name: default
 side: right                 # right foot: inversion is alpha > 0, plantarflexion beta > 0
 payload:                    # foot and shoe, fixed on the platform
@@ -10,9 +10,9 @@ ankle:
   height: 0.08              # m, ankle joint centre above the platform centre
   stiffness: [5.0, 10.0]    # N m/rad, passive, about x (inversion/eversion) and y (dorsi/plantar)
   damping: [0.1, 0.2]       # N m s/rad, passive, about x and y
-range_of_motion:            # anatomical limits (literature), rad
-  dorsiflexion: 0.349066    # 20 deg
-  plantarflexion: 0.872665  # 50 deg
-  inversion: 0.610865       # 35 deg
-  eversion: 0.261799        # 15 deg
+range_of_motion:            # anatomical limits (literature), deg
+  dorsiflexion_deg: 20      # 0.349066 rad
+  plantarflexion_deg: 50    # 0.872665 rad
+  inversion_deg: 35         # 0.610865 rad
+  eversion_deg: 15          # 0.261799 rad
   working_fraction: 0.8     # the therapist works within 80 % of the range

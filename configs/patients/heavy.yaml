@@ -1,5 +1,6 @@
-# A heavier patient (right foot) in a walking boot with a stiff ankle, SI units: the same
-# exercises load the actuators more. Replace with the patient's own measurements.
+# A heavier patient (right foot) in a walking boot with a stiff ankle: SI units, angles in
+# degrees (the _deg keys). The same exercises load the actuators more. Replace with the
+# patient's own measurements.
 name: heavy
 side: right                 # right foot: inversion is alpha > 0, plantarflexion beta > 0
 payload:                    # foot and walking boot, fixed on the platform
@@ -10,9 +11,9 @@ ankle:
   height: 0.09              # m, ankle joint centre above the platform centre
   stiffness: [15.0, 30.0]   # N m/rad, passive, about x (inversion/eversion) and y (dorsi/plantar)
   damping: [0.3, 0.6]       # N m s/rad, passive, about x and y
-range_of_motion:            # a stiffer ankle than the literature's defaults, rad
-  dorsiflexion: 0.261799    # 15 deg
-  plantarflexion: 0.698132  # 40 deg
-  inversion: 0.523599       # 30 deg
-  eversion: 0.261799        # 15 deg
+range_of_motion:            # a stiffer ankle than the literature's defaults, deg
+  dorsiflexion_deg: 15      # 0.261799 rad
+  plantarflexion_deg: 40    # 0.698132 rad
+  inversion_deg: 30         # 0.523599 rad
+  eversion_deg: 15          # 0.261799 rad
   working_fraction: 0.8     # the therapist works within 80 % of the range
