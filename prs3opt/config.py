@@ -577,8 +577,10 @@ def expect_kind(data: Mapping[str, Any], kind: str, file: str) -> None:
     """
     found = file_kind(data)
     if found is not None and found != kind:
-        art = "an" if kind[0] in "aeiou" else "a"
-        raise ConfigError(f"{file}: this is a {found} file, not {art} {kind} file:"
+        def art(word: str) -> str:
+            return f"an {word}" if word[0] in "aeiou" else f"a {word}"
+
+        raise ConfigError(f"{file}: this is {art(found)} file, not {art(kind)} file:"
                           f" {_USE[found]}")
 
 

@@ -169,9 +169,9 @@ def _renamed_at(path: list[str | int], renamed: Mapping[str, tuple[str, float, s
 
 def _message(err: Mapping[str, Any], factor: float, unit: str) -> str:
     etype, ctx = err["type"], err.get("ctx") or {}
-    if etype in _BOUNDS and unit and _BOUNDS[etype][0] in ctx:
+    if etype in _BOUNDS and isinstance(ctx.get(_BOUNDS[etype][0]), int | float):
         key, words = _BOUNDS[etype]
-        return f"Input should be {words} {float(ctx[key]) / factor:.6g} {unit}"
+        return f"Input should be {words} {float(ctx[key]) / factor:.6g} {unit}".rstrip()
     return str(err["msg"]).removeprefix("Value error, ")
 
 
