@@ -147,7 +147,11 @@ def _expression_value(v: Any) -> Any:
         raise PydanticCustomError("expression_type",
                                   "Input should be a number or an expression text, not {kind}",
                                   {"kind": _kind(v)})
-    return v if isinstance(v, str) else float(v)
+    if isinstance(v, str):
+        return v
+    if not math.isfinite(v):
+        raise PydanticCustomError("finite_number", "Input should be a finite number")
+    return float(v)
 
 
 #: A number or an expression of ``t`` (checked by :func:`prs3opt.expressions.check_expression`).

@@ -272,3 +272,82 @@ def test_good_patient_loads(tmp_path):
     cfg = load_patient_config(path)
     assert cfg.payload.mass == 1.5 and cfg.payload.inertia_matrix()[0][1] == 1e-4
     assert cfg.wrench.frame == "platform" and cfg.wrench.force[0] == "3*sin(t)"
+
+
+# ---------------------------------------------------------------------------- strict numbers
+def _models():
+    from pydantic import BaseModel
+
+    import prs3opt.config as config
+    import prs3opt.exercise as exercise
+    import prs3opt.programme as programme
+    import prs3opt.session as session
+
+    out = []
+    for mod in (config, exercise, session, programme):
+        for name in mod.__all__:
+            obj = getattr(mod, name)
+            if isinstance(obj, type) and issubclass(obj, BaseModel) and obj not in out:
+                out.append(obj)
+    return out
+
+
+_CANDIDATES = [1, 1.0, 0.5, 2, 10, 100, 1000, 1500, 0.1, 0.01, 1e-4, 1e-8, 0, 0.2]
+
+
+def _accepts(adapter, value) -> bool:
+    from pydantic import ValidationError
+
+    try:
+        adapter.validate_python(value)
+    except ValidationError:
+        return False
+    return True
+
+
+def _field_cases():
+    cases = []
+    for model in _models():
+        for name in model.model_fields:
+            cases.append(pytest.param(model, name, id=f"{model.__name__}.{name}"))
+    return cases
+
+
+def _numeric_shape(adapter):
+    """A number and a shape (scalar, pair, triple) the field takes, or None."""
+    for c in _CANDIDATES:
+        for shape in (lambda v: v, lambda v: [v, v], lambda v: [v, v, v]):
+            if _accepts(adapter, shape(c)):
+                return c, shape
+    return None
+
+
+def _adapter(model, name):
+    from pydantic import TypeAdapter
+
+    return TypeAdapter(model.model_fields[name].rebuild_annotation())
+
+
+@pytest.mark.parametrize(("model", "name"), _field_cases())
+def test_no_field_takes_a_boolean_for_a_number_or_a_number_for_a_boolean(model, name) -> None:
+    adapter = _adapter(model, name)
+    found = _numeric_shape(adapter)
+    if found is not None:
+        c, shape = found
+        assert not _accepts(adapter, shape(True)), f"{name} takes true for {c}"
+        if not _accepts(adapter, shape("t")):  # expressions take texts by design
+            assert not _accepts(adapter, shape(str(c))), f"{name} takes the text '{c}'"
+        for bad in (math.nan, math.inf):
+            assert not _accepts(adapter, shape(bad)), f"{name} takes {bad}"
+    if _accepts(adapter, True):  # a flag: true or false only
+        assert not _accepts(adapter, 1) and not _accepts(adapter, "yes")
+
+
+def test_the_walk_above_finds_the_numeric_fields() -> None:
+    models = {m.__name__: m for m in _models()}
+    for must in ("PlanningExercise.repetitions", "OcpOptions.intervals", "Drive.control_rate",
+                 "SessionItem.speed", "ProgrammeConfig.range_step", "Limits.force_max",
+                 "RangeOfMotion.dorsiflexion", "Wrench.force", "SineSpec.amplitude"):
+        model, name = must.split(".")
+        assert _numeric_shape(_adapter(models[model], name)) is not None, must
+    assert _accepts(_adapter(models["OcpOptions"], "screening"), True)
