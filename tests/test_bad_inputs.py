@@ -536,3 +536,30 @@ def test_a_real_process_exits_2_with_one_line(tmp_path: Path, text: str, extra: 
     assert res.stderr.count("\n") == 1 and pattern in res.stderr, res.stderr
     assert res.stdout == ""
     assert _snapshot(out) == {"keep.txt": SENTINEL}
+
+
+# ---------------------------------------------------------------------- budgets fit therapy
+@pytest.mark.parametrize("reps, minutes", [((100, 100, 50), (20, 35)),
+                                           ((200, 200, 200), (50, 90))])
+def test_long_sessions_are_within_the_budgets(monkeypatch, reps, minutes) -> None:
+    """Sessions of half an hour and of an hour (issue 15's) pass every budget: planning is
+    reached (stopped there), nothing is refused."""
+    import prs3opt.session as sm
+    from prs3opt.exercise import reference_duration
+
+    class Reached(Exception):
+        pass
+
+    def stop(*_a, **_k):
+        raise Reached
+
+    data = yaml.safe_load(Path(SESSION_FILE).read_text())
+    for item, n in zip(data["items"], reps, strict=True):
+        item["repetitions"] = n
+    cfg = sm.session_from_dict(data, file="long.yaml")
+    total = sum(n * reference_duration(sm.movement_reference(item, "right"))
+                for item, n in zip(cfg.items, reps, strict=True))
+    assert minutes[0] * 60 < total < minutes[1] * 60
+    monkeypatch.setattr(sm, "plan_exercise", stop)
+    with pytest.raises(Reached):
+        sm.plan_session(cfg, progress=False)
