@@ -62,6 +62,7 @@ __all__ = [
     "format_validation_error",
     "validate_model",
     "where",
+    "budget",
     "file_kind",
     "expect_kind",
     "Geometry",
@@ -114,9 +115,22 @@ def _integer(v: Any) -> Any:
 def _within_duration_budget(v: float) -> float:
     if v > MAX_DURATION_S:
         raise PydanticCustomError(
-            "budget", "{value:g} s is over the duration budget of {limit:g} s (2 h)",
-            {"value": v, "limit": MAX_DURATION_S})
+            "budget", f"{v:g} s is over the duration budget of {MAX_DURATION_S:g} s (2 h)")
     return v
+
+
+def budget(name: str, lo: float, hi: float, unit: str = "") -> AfterValidator:
+    """A validator that refuses a value outside [lo, hi], naming the budget
+    (:mod:`prs3opt.budgets`): ``3 is outside the intervals budget of 10 .. 4000``."""
+    u = f" {unit}" if unit else ""
+
+    def check(v: float) -> float:
+        if not lo <= v <= hi:
+            raise PydanticCustomError(
+                "budget", f"{v:g}{u} is outside the {name} budget of {lo:g} .. {hi:g}{u}")
+        return v
+
+    return AfterValidator(check)
 
 
 #: A finite number (a boolean or a text is not one).
@@ -319,9 +333,9 @@ class Drive(ConfigModel):
     force_limit: Positive = 300.0
     """Peak thrust the drive can produce on the slider (current limit times the force
     constant), N."""
-    control_rate: Annotated[Number, Field(ge=CONTROL_RATE_HZ[0], le=CONTROL_RATE_HZ[1])] = 1000.0
+    control_rate: Annotated[Number, budget("control rate", *CONTROL_RATE_HZ, "Hz")] = 1000.0
     """Servo loop and setpoint rate, Hz."""
-    sensor_rate: Annotated[Number, Field(ge=SENSOR_RATE_HZ[0], le=SENSOR_RATE_HZ[1])] = 1000.0
+    sensor_rate: Annotated[Number, budget("sensor rate", *SENSOR_RATE_HZ, "Hz")] = 1000.0
     """Position sensor (encoder) sampling rate, Hz."""
 
     def reflected_inertia(self) -> float:
@@ -414,6 +428,33 @@ class Wrench(ConfigModel):
         for k, e in enumerate(v):
             check_expression(e, where=f"{where(info, 'wrench.' + info.field_name)}[{k}]")
         return v
+
+    def check_finite(self, t: Any, where_: str) -> None:
+        """Refuse a component that is not finite at some of the times ``t`` (s), such as
+        ``1/t`` at t = 0.
+
+        Raises
+        ------
+        ConfigError
+            Naming the component, its expression and the first such time.
+        """
+        import numpy as np
+
+        from prs3opt.expressions import expression_function
+
+        t = np.asarray(t, dtype=float).reshape(1, -1)
+        for key in ("force", "moment"):
+            for k, e in enumerate(getattr(self, key)):
+                if not isinstance(e, str):
+                    continue
+                at = f"{where_}: wrench.{key}[{k}]"
+                f = expression_function(e, where=at)
+                v = np.asarray(f.map(t.shape[1])(t)).reshape(-1)
+                bad = ~np.isfinite(v)
+                if bad.any():
+                    raise ConfigError(f"{at}: {e!r} is not finite at t ="
+                                      f" {t[0, np.argmax(bad)]:.6g} s; give a load defined"
+                                      " over the whole motion")
 
 
 class Ankle(ConfigModel):
@@ -520,7 +561,7 @@ class MotionConfig(PoseExpressions):
 
     duration: Duration
     """Duration, s (within the duration budget)."""
-    samples: Annotated[Count, Field(ge=2, le=MAX_SAMPLES)]
+    samples: Annotated[Count, Field(ge=2), budget("samples", 2, MAX_SAMPLES)]
     """Number of samples, including both ends."""
 
 
@@ -682,7 +723,15 @@ def load_exercise_config(path: str | Path) -> ExerciseConfig:
         if ref is None:
             continue
         try:
-            resolve_config(ref, kind, relative_to=p.parent)
+            found = resolve_config(ref, kind, relative_to=p.parent)
         except ConfigError as exc:
             raise ConfigError(f"{p}: {key}: {exc}") from None
+        if key == "patient":
+            patient = load_patient_config(found)
+            if patient.wrench is not None:
+                import numpy as np
+
+                m = cfg.motion
+                patient.wrench.check_finite(np.linspace(0.0, m.duration, m.samples),
+                                            patient.source)
     return cfg.model_copy(update={"source": str(p)})

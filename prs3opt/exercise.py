@@ -55,6 +55,7 @@ from prs3opt.config import (
     Name,
     NonNegative,
     Number,
+    PatientConfig,
     PoseExpressions,
     Positive,
     Ref,
@@ -62,8 +63,10 @@ from prs3opt.config import (
     Text,
     TimeSpan,
     Vec3,
+    budget,
     expect_kind,
     format_validation_error,
+    load_patient_config,
     load_robot_config,
     read_yaml,
     resolve_config,
@@ -166,7 +169,7 @@ class ExpressionSpec(PoseExpressions):
     type: Literal["expression"] = "expression"
     duration: Duration
     """Duration, s."""
-    samples: Annotated[Count, Field(ge=2, le=MAX_SAMPLES)] | None = None
+    samples: Annotated[Count, budget("samples", 2, MAX_SAMPLES)] | None = None
     """Number of samples (used by ``simulate``; the planner chooses its own grids)."""
 
 
@@ -257,7 +260,9 @@ SequenceSpec.model_rebuild()
 def _build(spec: Any, where: str, previous_end: tuple[float, ...]) -> Reference:
     """The Reference of a spec; ``previous_end`` fills omitted start poses."""
     if isinstance(spec, ExpressionSpec):
-        return ExpressionReference(spec.duration, spec.z, spec.alpha, spec.beta, where=where)
+        ref = ExpressionReference(spec.duration, spec.z, spec.alpha, spec.beta, where=where)
+        _check_finite(ref, spec, where)
+        return ref
     if isinstance(spec, SineSpec):
         return SineReference(spec.center, spec.amplitude, spec.period, spec.cycles,
                              spec.phase, spec.fade)
@@ -275,6 +280,26 @@ def _build(spec: Any, where: str, previous_end: tuple[float, ...]) -> Reference:
         parts.append(ref)
         end = tuple(float(v) for v in ref.end)
     return sequence(parts, where=where)
+
+
+#: Samples per second at which an expression reference is checked to be finite.
+FINITE_CHECK_RATE = 1000.0
+
+
+def _check_finite(ref: Reference, spec: ExpressionSpec, where: str) -> None:
+    """Refuse expressions that are not finite (or whose derivatives are not) on a 1 kHz grid:
+    ``log(t)`` at t = 0, ``sqrt(t - 1)`` before t = 1."""
+    n = int(np.ceil(spec.duration * FINITE_CHECK_RATE)) + 1
+    t = np.linspace(0.0, spec.duration, n)
+    names = ("position", "velocity", "acceleration", "jerk")
+    for what, values in zip(names, ref.evaluate(t), strict=True):
+        bad = ~np.isfinite(values)
+        if bad.any():
+            i, j = np.argwhere(bad)[0]
+            coord = ("z", "alpha", "beta")[j]
+            raise ConfigError(f"{where}.{coord}: {getattr(spec, coord)!r} is not finite at"
+                              f" t = {t[i]:.6g} s (its {what}); give an expression defined"
+                              " over the whole duration")
 
 
 # ---------------------------------------------------------------------- options
@@ -312,9 +337,9 @@ LimitOverrides = create_model(
 
 #: Number of OCP intervals (a file's ``ocp.intervals``, a session's ``intervals``, and
 #: ``--intervals``): within the intervals budget.
-Intervals = Annotated[Count, Field(ge=MIN_INTERVALS, le=MAX_INTERVALS)]
+Intervals = Annotated[Count, budget("intervals", MIN_INTERVALS, MAX_INTERVALS)]
 #: Rate of the dense check, Hz (``verify.rate``, a session's ``rate``).
-CheckRate = Annotated[Number, Field(ge=CHECK_RATE_HZ[0], le=CHECK_RATE_HZ[1])]
+CheckRate = Annotated[Number, budget("check rate", *CHECK_RATE_HZ, "Hz")]
 
 
 class OcpOptions(_Model):
@@ -374,7 +399,7 @@ class PlanningExercise(_Model):
     """track, time_optimal or shaped (see docs/planning.md)."""
     reference: ReferenceSpec
     """The reference motion (one repetition)."""
-    repetitions: Annotated[Count, Field(ge=1, le=MAX_REPETITIONS)] = 1
+    repetitions: Annotated[Count, budget("repetitions", 1, MAX_REPETITIONS)] = 1
     """Number of repetitions of the reference."""
     rest: Rest = Rest()
     """Rests at the start, the end and between repetitions, s."""
@@ -462,6 +487,22 @@ class PlanningExercise(_Model):
             speed = self.speed_limit if speed is None else min(speed, self.speed_limit)
             merged = merged.model_copy(update={"platform_speed": speed})
         return merged
+
+    def check_patient(self, patient: PatientConfig | None) -> None:
+        """Check the patient's load against this exercise before anything is computed: a
+        wrench expression must be finite over the whole motion (the reference's duration,
+        stretched by ``ocp.max_stretch`` outside track mode), on a 1 kHz grid.
+
+        Raises
+        ------
+        ConfigError
+            Naming the wrench component and the first time where it is not finite.
+        """
+        if patient is None or patient.wrench is None:
+            return
+        span = self.duration() * (1.0 if self.mode == "track" else self.ocp.max_stretch)
+        n = min(int(np.ceil(span * FINITE_CHECK_RATE)) + 1, 2_000_000)
+        patient.wrench.check_finite(np.linspace(0.0, span, n), patient.source)
 
     def check_robot(self, robot: RobotConfig) -> None:
         """Check this exercise against its robot before anything is computed: every limit
@@ -670,4 +711,6 @@ def load_exercise(ref: str | Path) -> PlanningExercise:
     except ConfigError as exc:
         raise ConfigError(f"{file}: robot/patient: {exc}") from None
     ex.check_robot(load_robot_config(robot_file))
+    ppath = ex.patient_path()
+    ex.check_patient(load_patient_config(ppath) if ppath is not None else None)
     return ex

@@ -186,6 +186,7 @@ def build_problem(exercise: PlanningExercise, *, mode: str | None = None,
     ex.check_robot(robot.config)
     ppath = ex.patient_path()
     patient = load_patient_config(ppath) if ppath is not None else None
+    ex.check_patient(patient)
     mode = mode or ex.mode
     reference = ex.build_reference()
     lim = ex.limits_for(robot.limits, robot_file=robot.config.source)

@@ -60,6 +60,7 @@ from prs3opt.config import (
     RobotConfig,
     Text,
     TimeSpan,
+    budget,
     expect_kind,
     load_patient_config,
     load_robot_config,
@@ -165,7 +166,7 @@ class SessionItem(_Model):
     """Hold at each end range, s (movements only)."""
     turns: Annotated[Count, Field(ge=1, le=20)] = 2
     """Circumduction: turns per repetition."""
-    repetitions: Annotated[Count, Field(ge=1, le=MAX_ITEM_REPETITIONS)] | None = None
+    repetitions: Annotated[Count, budget("repetitions", 1, MAX_ITEM_REPETITIONS)] | None = None
     """Repetitions (default: the exercise file's, or 1); warm-up repetitions included."""
     rest_between_s: TimeSpan | None = None
     """Rest at the rest pose between repetitions, s (default: the exercise's, or 0)."""
@@ -786,9 +787,11 @@ def _item_exercise(session: SessionConfig, k: int, item: SessionItem, side: str,
 
 
 def _check_budget(session: SessionConfig, items: list[tuple[PlanningExercise, int, float]],
-                  robot: RobotConfig) -> None:
+                  robot: RobotConfig, patient: PatientConfig) -> None:
     """The whole session (every repetition at full range, every rest) within the duration
-    budget, and its dense check and setpoint stream within the samples budget."""
+    budget, its dense check and setpoint stream within the samples budget, and the patient's
+    wrench finite over each item's repetition (the repetitions are planned on their own
+    clocks)."""
     total = session.rest_start_s + session.rest_end_s
     for k, (ex, reps, between) in enumerate(items):
         total += reps * ex.duration() + (reps - 1) * between
@@ -801,6 +804,11 @@ def _check_budget(session: SessionConfig, items: list[tuple[PlanningExercise, in
     check_samples(total, session.rate, f"{session.source}: rate", "its dense check")
     check_samples(total, robot.drive.control_rate, f"{session.source}: items",
                   f"its setpoint stream ({robot.source}: drive.control_rate)")
+    for ex, _, _ in items:
+        ex.check_patient(patient)
+    if patient.wrench is not None:  # and on the session's clock, for the whole-session check
+        n = min(int(np.ceil(total * 1000.0)) + 1, 2_000_000)
+        patient.wrench.check_finite(np.linspace(0.0, total, n), patient.source)
 
 
 def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = None,
@@ -858,7 +866,7 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
         scales = warm + [1.0] * (reps - len(warm))
         jobs.append((k, scales, between, ex))
     _check_budget(session, [(ex, len(sc), between) for _, sc, between, ex in jobs],
-                  robot.config)
+                  robot.config, patient)
 
     pose0: np.ndarray | None = None
     planned: dict[tuple[int, float], Plan] = {}

@@ -235,11 +235,12 @@ case("parts-budget", plan(ex(reference={"type": "sequence", "parts": [
     {"type": "hold", "duration": 0.01} for _ in range(1001)]})), "parts")
 case("parts-empty", plan(ex(reference={"type": "sequence", "parts": []})), "parts")
 case("samples-budget", plan(ex(verify={"rate": 1e6}, rest={"start": 60})), "samples budget")
-case("verify-rate-low", plan(ex(verify={"rate": 10})), r"verify\.rate")
-case("intervals-3", plan(ex(ocp={"intervals": 3})), r"ocp\.intervals: .*10 \(got 3\)")
+case("verify-rate-low", plan(ex(verify={"rate": 10})), r"verify\.rate: .*check rate budget")
+case("intervals-3", plan(ex(ocp={"intervals": 3})),
+     r"ocp\.intervals: 3 is outside the intervals budget of 10 \.\. 4000")
 case("intervals-0", plan(ex(ocp={"intervals": 0})), r"ocp\.intervals")
 case("intervals-negative", plan(ex(ocp={"intervals": -5})), r"ocp\.intervals")
-case("intervals-million", plan(ex(ocp={"intervals": 1000000})), r"less than or equal to 4000")
+case("intervals-million", plan(ex(ocp={"intervals": 1000000})), r"intervals budget")
 case("intervals-text", plan(ex(ocp={"intervals": "100"})), "not a text")
 case("screening-int", plan(ex(ocp={"screening": 1})), r"ocp\.screening")
 case("max-iter-zero", plan(ex(ocp={"max_iter": 0})), r"ocp\.max_iter")
@@ -274,6 +275,18 @@ case("expression-injection", plan(ex(reference={
      "__import__")
 case("expression-unknown-name", plan(ex(reference={
     "type": "expression", "duration": 1, "alpha": "omega*t"})), "omega")
+case("expression-log-t", plan(ex(reference={"type": "expression", "duration": 1,
+                                             "alpha": "0.1*log(t)"})),
+     r"reference\.alpha: '0\.1\*log\(t\)' is not finite at t = 0 s")
+case("expression-sqrt", plan(ex(reference={"type": "expression", "duration": 2,
+                                           "beta": "0.1*sqrt(t - 1)"})), "not finite")
+case("wrench-1-over-t", patient_plan({**PATIENT, "wrench": {"force": ["1/t", 0, 0]}}),
+     r"wrench\.force\[0\]: '1/t' is not finite at t = 0 s")
+case("wrench-later", patient_plan({**PATIENT, "wrench": {"moment": [0, "log(1.5 - t)", 0]}}),
+     r"wrench\.moment\[1\]: .* not finite at t = 1\.5")
+case("motion-wrench", lambda t: ["simulate", _file(t, "m.yaml", {
+    **MOTION, "patient": _file(t, "p.yaml", {**PATIENT, "wrench": {"force": [0, 0, "1/t"]}})}),
+    "--out", _out(t)], r"wrench\.force\[2\]: '1/t' is not finite")
 case("expression-bool", plan(ex(reference={"type": "expression", "duration": 1,
                                             "alpha": True})), "not a boolean")
 
@@ -384,7 +397,8 @@ case("session-inline-bad", session(se(items=[{"exercise": ex(ocp={"intervals": 2
 
 # ---------------------------------------------------------------------- robot files
 for name, changes, pattern in (
-    ("control-rate-1e-9", {"drive.control_rate": 1e-9}, r"drive\.control_rate"),
+    ("control-rate-1e-9", {"drive.control_rate": 1e-9},
+     r"drive\.control_rate: 1e-09 Hz is outside the control rate budget of 100 \.\. 100000 Hz"),
     ("control-rate-text", {"drive.control_rate": "fast"}, "not a text"),
     ("sensor-rate-zero", {"drive.sensor_rate": 0}, r"drive\.sensor_rate"),
     ("gravity-negative", {"gravity": -9.81}, "gravity"),
@@ -411,8 +425,9 @@ case("reference-to-validate", args("validate", PLAN_EX, "--out", "{out}"),
      "takes a motion file")
 
 # ---------------------------------------------------------------------- options
-for value, pattern in (("3", "10 \\(got 3\\)"), ("0", "got 0"), ("-5", "got -5"),
-                       ("1000000", "4000"), ("abc", "not a text"), ("true", "not a boolean"),
+for value, pattern in (("3", "3 is outside the intervals budget of 10 \\.\\. 4000"),
+                       ("0", "got 0"), ("-5", "got -5"), ("1000000", "4000"),
+                       ("abc", "not a text"), ("true", "not a boolean"),
                        ("2.5", "whole number")):
     case(f"plan-intervals-{value}", args("plan", PLAN_EX, "--out", "{out}", "--intervals",
                                          value), "--intervals: .*" + pattern)
