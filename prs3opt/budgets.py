@@ -14,9 +14,9 @@ duration                    2 h (7200 s)                     every duration, per
                                                              hold, and the whole exercise or
                                                              session (repetitions x duration
                                                              plus rests)
-samples                     10,000,000                       motion samples; the dense check
+samples                     4,000,000                        motion samples; the dense check
                                                              and the setpoint stream:
-                                                             duration x rate
+                                                             duration x rate (66 min at 1 kHz)
 intervals                   10 .. 4000                       OCP intervals (files and
                                                              ``--intervals``)
 repetitions                 1000 (exercise), 200 (item)      repetitions
@@ -56,8 +56,10 @@ __all__ = [
 
 #: Longest duration of anything (a part, a rest, a whole exercise or session), s: 2 h.
 MAX_DURATION_S = 7200.0
-#: Most samples of a grid (motion samples, dense check, setpoint stream).
-MAX_SAMPLES = 10_000_000
+#: Most samples of a grid (motion samples, dense check, setpoint stream): 66 min at 1 kHz. A
+#: whole-session dense check holds a few kB per sample today (issue 15), so this keeps the
+#: largest one within the machine's memory; an hour-long session fits.
+MAX_SAMPLES = 4_000_000
 #: Fewest and most OCP intervals.
 MIN_INTERVALS, MAX_INTERVALS = 10, 4000
 #: Most repetitions of an exercise file's reference.

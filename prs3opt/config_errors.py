@@ -63,6 +63,27 @@ def _data_path(loc: Sequence[str | int], data: Any, etype: str) -> list[str | in
     return out
 
 
+def _tags(model: Any, data: Any, path: Sequence[str | int]) -> list[str]:
+    """The ``type:`` values a discriminated union at ``path`` takes."""
+    tp, node = model, data
+    for key in path:
+        tp = _child(tp, key, node)
+        if tp is None:
+            return []
+        try:
+            node = node[key]
+        except (KeyError, IndexError, TypeError):
+            node = None
+    while get_origin(tp) is Annotated:
+        tp = get_args(tp)[0]
+    out = []
+    for member in get_args(tp):
+        f = getattr(member, "model_fields", {}).get("type")
+        if f is not None and isinstance(f.default, str):
+            out.append(f.default)
+    return out
+
+
 def _looks_like_tag(el: str) -> bool:
     return ("[" in el or "-" in el or el in ("str", "int", "float", "bool", "dict", "list",
                                               "tuple", "none"))
@@ -218,6 +239,11 @@ def format_validation_error(exc: ValidationError, file: str, prefix: str = "",
         if shown is None:
             shown = (prefix + key_path(path)).rstrip(".")
         msg = _message(err, factor, unit)
+        if err["type"] == "missing" and isinstance(err["loc"][-1], int):
+            msg = f"item [{err['loc'][-1]}] is missing"
+        elif err["type"] == "union_tag_not_found":
+            tags = _tags(model, data, path) if model is not None else []
+            msg = "give its type" + (f": one of {', '.join(tags)}" if tags else "")
         if msg.startswith(f"{file}:"):  # one of our own validators' complete messages
             if msg not in whole:
                 whole.append(msg)
@@ -226,12 +252,14 @@ def format_validation_error(exc: ValidationError, file: str, prefix: str = "",
         if err["type"] == "extra_forbidden":
             key = path[-1] if path else err["loc"][-1]
             msg = "unknown key"
-            tail[loc] = _suggest(str(key), model, data, path[:-1], units)
+            hint = _suggest(str(key), model, data, path[:-1], units)
+            tail[loc] = "" if hint.startswith("; allowed") and hint in tail.values() else hint
         value = err.get("input")
         msgs = found.setdefault(loc, [])
         if msg not in msgs:
             msgs.append(msg)
-        if err["type"] != "missing" and loc not in got and not isinstance(value, Mapping):
+        shows_value = err["type"] != "missing" or isinstance(err["loc"][-1], int)
+        if shows_value and loc not in got and not isinstance(value, Mapping):
             if unit and isinstance(value, int | float) and not isinstance(value, bool):
                 got[loc] = f" (got {value / factor:.6g} {unit})"
             else:

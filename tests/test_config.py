@@ -351,3 +351,32 @@ def test_the_walk_above_finds_the_numeric_fields() -> None:
         model, name = must.split(".")
         assert _numeric_shape(_adapter(models[model], name)) is not None, must
     assert _accepts(_adapter(models["OcpOptions"], "screening"), True)
+
+
+# ---------------------------------------------------------------------------- messages
+@pytest.mark.parametrize("data, message", [
+    ({"reference": {"duration": 1}},
+     r"^e\.yaml: reference: give its type: one of expression, sine, circumduction, hold, ramp,"
+     r" sequence$"),
+    ({"reference": {"type": "ramp", "duration": 1, "to": [0, 0]}},
+     r"^e\.yaml: reference\.to: item \[2\] is missing \(got \[0, 0\]\)$"),
+    ({"reference": {"type": "hold", "duration": 1}, "aa": 1, "bb": 2},
+     r"^e\.yaml: aa: unknown key \(got 1\); allowed: .*; e\.yaml: bb: unknown key \(got 2\)$"),
+    ({"reference": {"type": "sequence", "parts": [{"type": "ramp", "duration": 1,
+                                                    "too": [0, 0, 0]}]}},
+     r"reference\.parts\[0\]\.too: unknown key \(got \[0, 0, 0\]\); did you mean 'to'\?"),
+])
+def test_messages_name_the_files_keys_once(data, message) -> None:
+    from prs3opt.config import validate_model
+    from prs3opt.exercise import PlanningExercise
+
+    with pytest.raises(ConfigError, match=message):
+        validate_model(PlanningExercise, data, file="e.yaml")
+
+
+def test_one_key_with_two_readings_is_one_message() -> None:
+    from prs3opt.session import session_from_dict
+
+    with pytest.raises(ConfigError, match=r"^s\.yaml: items\[0\]\.exercise: Input should be a"
+                       r" valid string or a valid dictionary \(got 5\)$"):
+        session_from_dict({"items": [{"exercise": 5}]}, file="s.yaml")
