@@ -267,7 +267,9 @@ def format_validation_error(exc: ValidationError, file: str, prefix: str = "",
     lines = list(whole)
     for loc, msgs in found.items():
         text = msgs[0] + "".join(" or " + m.removeprefix("Input should be ") for m in msgs[1:])
-        at = f"{file}: {loc}: " if loc else f"{file}: "
+        at = f"{loc}: " if loc else ""
+        if not lines:  # the file once, first on the line
+            at = f"{file}: {at}"
         lines.append(f"{at}{text}{got.get(loc, '')}{tail.get(loc, '')}")
     more = f"; and {len(lines) - 5} more" if len(lines) > 5 else ""
     return "; ".join(lines[:5]) + more

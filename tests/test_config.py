@@ -361,7 +361,7 @@ def test_the_walk_above_finds_the_numeric_fields() -> None:
     ({"reference": {"type": "ramp", "duration": 1, "to": [0, 0]}},
      r"^e\.yaml: reference\.to: item \[2\] is missing \(got \[0, 0\]\)$"),
     ({"reference": {"type": "hold", "duration": 1}, "aa": 1, "bb": 2},
-     r"^e\.yaml: aa: unknown key \(got 1\); allowed: .*; e\.yaml: bb: unknown key \(got 2\)$"),
+     r"^e\.yaml: aa: unknown key \(got 1\); allowed: .*; bb: unknown key \(got 2\)$"),
     ({"reference": {"type": "sequence", "parts": [{"type": "ramp", "duration": 1,
                                                     "too": [0, 0, 0]}]}},
      r"reference\.parts\[0\]\.too: unknown key \(got \[0, 0, 0\]\); did you mean 'to'\?"),
