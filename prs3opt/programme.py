@@ -51,7 +51,7 @@ from prs3opt.config import (
 )
 from prs3opt.exceptions import ConfigError
 from prs3opt.exercise import LimitOverrides, check_tightens, combine_overrides
-from prs3opt.session import SessionConfig, load_session
+from prs3opt.session_config import SessionConfig, load_session
 from prs3opt.units import DEG, SPEED_MAX, to_deg, to_si
 
 __all__ = [
