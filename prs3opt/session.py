@@ -13,7 +13,8 @@ items in order. An item is either an exercise file (or an inline exercise, SI un
       rest_between_s: 1           # between repetitions, s
       rest_after_s: 4             # before the next item, s
 
-Values in therapist units are converted to SI once, at loading (:mod:`prs3opt.units`).
+Values in therapist units are converted to SI once, at loading (:mod:`prs3opt.units`); the
+file's models and its loading are in :mod:`prs3opt.session_config` (re-exported here).
 
 Warm-up: the first repetitions of an item may be made smaller (``warmup_percent: [50, 75]``
 gives 50 %, 75 %, then 100 % for the remaining repetitions), as continuous passive motion
@@ -40,18 +41,27 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from prs3opt.config import PatientConfig, load_patient_config, read_yaml, resolve_config
+from prs3opt.budgets import check_duration, check_samples
+from prs3opt.config import (
+    PatientConfig,
+    RobotConfig,
+    load_patient_config,
+    load_robot_config,
+    resolve_config,
+    validate_model,
+)
+from prs3opt.config_errors import validate_value
 from prs3opt.exceptions import ConfigError, VerificationError
 from prs3opt.exercise import (
     CircumductionSpec,
     ExpressionSpec,
     HoldSpec,
+    Intervals,
     LimitOverrides,
     OcpOptions,
     PlanningExercise,
@@ -60,6 +70,8 @@ from prs3opt.exercise import (
     SequenceSpec,
     SineSpec,
     VerifyOptions,
+    check_tightens,
+    combine_overrides,
     load_exercise,
 )
 from prs3opt.model.load import Load
@@ -68,7 +80,15 @@ from prs3opt.ocp import OcpProblem, time_invariant_load
 from prs3opt.pipeline import stream_for
 from prs3opt.plan import Plan, plan_exercise
 from prs3opt.reference import Reference
-from prs3opt.units import SUFFIXES, platform_angles, to_deg, to_si
+from prs3opt.session_config import (
+    MOVEMENTS,
+    SessionConfig,
+    SessionItem,
+    check_session,
+    load_session,
+    session_from_dict,
+)
+from prs3opt.units import platform_angles, to_deg
 from prs3opt.verify import Verification, verify
 
 __all__ = [
@@ -81,13 +101,11 @@ __all__ = [
     "SessionPlan",
     "load_session",
     "session_from_dict",
+    "check_session",
     "movement_reference",
     "scale_reference",
     "plan_session",
 ]
-
-#: The movements a session item can name (anatomical terms).
-MOVEMENTS = ("dorsiflexion_plantarflexion", "inversion_eversion", "circumduction")
 
 #: Largest position gap (m, rad) and rest-state residual (m/s, rad/s, m/s^2, rad/s^2)
 #: accepted where two parts of a session are joined.
@@ -97,217 +115,6 @@ JOIN_TOLERANCE = 1e-6
 _RAMP_PEAK = 1.875
 #: Shortest ramp, s.
 _RAMP_MIN = 0.4
-
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-Fraction = Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]
-Angle = Annotated[float, Field(ge=0, le=math.pi / 2, allow_inf_nan=False)]
-
-
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class SessionItem(_Model):
-    """One item of a session: an exercise (file or inline) or an anatomical movement.
-
-    Angles in rad, speeds in rad/s, times in s (files may use ``_deg``, ``_deg_s``).
-    """
-
-    name: str | None = None
-    """Shown in the report (default: the movement or the exercise's name)."""
-    exercise: str | dict[str, Any] | None = None
-    """An exercise file (name under configs/exercises or path) or an inline exercise (SI)."""
-    movement: Literal["dorsiflexion_plantarflexion", "inversion_eversion",
-                      "circumduction"] | None = None
-    """An anatomical movement planned from the ranges below."""
-    dorsiflexion: Angle = 0.0
-    """Toes up at the end range, rad."""
-    plantarflexion: Angle = 0.0
-    """Toes down at the end range, rad."""
-    inversion: Angle = 0.0
-    """Sole inward at the end range, rad."""
-    eversion: Angle = 0.0
-    """Sole outward at the end range, rad."""
-    speed: Positive | None = None
-    """Peak angular speed of the movement, rad/s (required for a movement)."""
-    hold_s: NonNegative = 0.0
-    """Hold at each end range, s (movements only)."""
-    turns: Annotated[int, Field(ge=1, le=20)] = 2
-    """Circumduction: turns per repetition."""
-    repetitions: Annotated[int, Field(ge=1, le=200)] | None = None
-    """Repetitions (default: the exercise file's, or 1); warm-up repetitions included."""
-    rest_between_s: NonNegative | None = None
-    """Rest at the rest pose between repetitions, s (default: the exercise's, or 0)."""
-    rest_after_s: NonNegative | None = None
-    """Rest after this item, s (default: the session's ``rest_between_items_s``)."""
-    warmup: list[Fraction] | None = None
-    """Amplitudes of the first repetitions as fractions (file: ``warmup_percent``);
-    default the session's."""
-    mode: Literal["track", "time_optimal", "shaped"] | None = None
-    """Planning mode (default the session's)."""
-
-    @model_validator(mode="after")
-    def _one_kind(self) -> SessionItem:
-        if (self.exercise is None) == (self.movement is None):
-            raise ValueError("give either exercise: (a file or an inline exercise) or"
-                             f" movement: (one of {', '.join(MOVEMENTS)}), exactly one")
-        if self.movement is not None:
-            if self.speed is None:
-                raise ValueError("a movement needs speed_deg_s (its peak angular speed)")
-            ranges = self.ranges()
-            if not any(v > 0 for v in ranges.values()):
-                keys = " or ".join(f"{k}_deg" for k in ranges)
-                raise ValueError(f"a {self.movement} movement needs {keys} above 0")
-        else:
-            given = [k for k in ("dorsiflexion", "plantarflexion", "inversion", "eversion",
-                                 "speed", "hold_s", "turns") if k in self.model_fields_set]
-            if given:
-                raise ValueError(f"{', '.join(given)} apply to a movement: only; for an"
-                                 " exercise file change its reference (or use movement:)")
-        return self
-
-    def ranges(self) -> dict[str, float]:
-        """The end ranges this movement uses, rad, by anatomical direction."""
-        if self.movement == "dorsiflexion_plantarflexion":
-            keys: tuple[str, ...] = ("dorsiflexion", "plantarflexion")
-        elif self.movement == "inversion_eversion":
-            keys = ("inversion", "eversion")
-        elif self.movement == "circumduction":
-            keys = ("dorsiflexion", "plantarflexion", "inversion", "eversion")
-        else:
-            keys = ()
-        return {k: getattr(self, k) for k in keys}
-
-    def label(self) -> str:
-        """The item's name for reports."""
-        if self.name:
-            return self.name
-        if self.movement:
-            return self.movement.replace("_", " / ")
-        if isinstance(self.exercise, str):
-            return Path(self.exercise).stem
-        return str((self.exercise or {}).get("name", "exercise"))
-
-
-class SessionConfig(_Model):
-    """A session: robot, patient, planning options, rests, warm-up and items (SI)."""
-
-    name: str = "session"
-    description: str = ""
-    robot: str = "paper"
-    """Robot config name or path."""
-    patient: str = "default"
-    """Patient config name or path."""
-    mode: Literal["track", "time_optimal", "shaped"] = "shaped"
-    """Planning mode of every item (an item may override it)."""
-    warmup: list[Fraction] = []
-    """Amplitudes of each item's first repetitions (file: ``warmup_percent: [50, 75]``)."""
-    rest_start_s: NonNegative = 1.0
-    """Rest at the rest pose before the first item, s."""
-    rest_between_items_s: NonNegative = 3.0
-    """Rest between items, s (an item's ``rest_after_s`` overrides it)."""
-    rest_end_s: NonNegative = 1.0
-    """Rest after the last item, s."""
-    speed_limit: Positive | None = None
-    """The therapist's largest platform angular speed for the whole session, rad/s
-    (file: ``speed_limit_deg_s``)."""
-    limits: LimitOverrides = LimitOverrides()
-    """Overrides of the robot's limits for the whole session (SI, same keys as the robot's)."""
-    intervals: Annotated[int, Field(ge=10, le=4000)] | None = None
-    """OCP intervals per planned repetition (default: 5 per second, 30 to 200)."""
-    rate: Annotated[float, Field(ge=1000, le=1e6)] = 1000.0
-    """Dense verification rate, Hz."""
-    items: Annotated[list[SessionItem], Field(min_length=1)]
-    """The items, in order."""
-    notes: list[str] = []
-    """Notes for the report (e.g. a programme's ranges clipped to the patient's limits)."""
-    source: str = Field(default="<memory>", exclude=True)
-
-    def folder(self) -> Path | None:
-        """The folder of the session file (None for a session built in memory)."""
-        return None if self.source == "<memory>" else Path(self.source).parent
-
-    def robot_path(self) -> Path:
-        """The robot config file."""
-        return resolve_config(self.robot, "robot", relative_to=self.folder())
-
-    def patient_path(self) -> Path:
-        """The patient config file."""
-        return resolve_config(self.patient, "patients", relative_to=self.folder())
-
-
-# ====================================================================== loading
-def _format_errors(exc: ValidationError, file: str, renamed: dict[str, tuple[str, float]]
-                   ) -> str:
-    lines = []
-    for err in exc.errors(include_url=False):
-        loc = ".".join(str(x) for x in err["loc"] if not str(x).startswith("function-"))
-        msg = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
-        value = err.get("input")
-        shown_loc, factor = renamed.get(loc, (None, 1.0))
-        if shown_loc is None:
-            shown_loc = _pretty(loc)
-        else:
-            suffix = next(s for s in SUFFIXES if shown_loc.endswith(s))
-            unit = SUFFIXES[suffix][2]
-            if isinstance(value, int | float) and not isinstance(value, bool):
-                value = f"{value / factor:g} {unit}"
-            msg = msg.replace("1.5707963267948966", "90 degrees")
-        got = "" if err["type"] == "missing" else f" (got {value!r})"
-        lines.append(f"{file}: {shown_loc or '<top>'}: {msg}{got}")
-    return "; ".join(lines[:5]) + (f"; and {len(lines) - 5} more" if len(lines) > 5 else "")
-
-
-def _pretty(loc: str) -> str:
-    parts = loc.split(".")
-    out = ""
-    for p in parts:
-        out += f"[{p}]" if p.isdigit() else (f".{p}" if out else p)
-    return out
-
-
-def session_from_dict(data: dict[str, Any], *, file: str = "<memory>") -> SessionConfig:
-    """Validate a session mapping in therapist or SI units.
-
-    Raises
-    ------
-    ConfigError
-        Naming the file, the key path as written (``items[1].plantarflexion_deg``), the
-        value in the file's unit and what is allowed.
-    """
-    si, renamed = to_si(data, file=file, skip=("exercise", "limits"))
-    try:
-        cfg = SessionConfig.model_validate(si)
-    except ValidationError as exc:
-        raise ConfigError(_format_errors(exc, file, renamed)) from None
-    return cfg.model_copy(update={"source": file})
-
-
-def load_session(ref: str | Path) -> SessionConfig:
-    """Load a session file by path or by name under ``configs/sessions``.
-
-    Its robot and patient files must exist; the items' exercise files are resolved when
-    the session is planned.
-
-    Raises
-    ------
-    ConfigError
-        On a missing file, invalid YAML, an unknown key or a bad value (in the file's words).
-    """
-    path = resolve_config(ref, "sessions")
-    data = read_yaml(path)
-    data.setdefault("name", path.stem)
-    cfg = session_from_dict(data, file=str(path))
-    for what, fn in (("robot", cfg.robot_path), ("patient", cfg.patient_path)):
-        try:
-            fn()
-        except ConfigError as exc:
-            raise ConfigError(f"{path}: {what}: {exc}") from None
-    return cfg
-
 
 # ====================================================================== references
 def movement_reference(item: SessionItem, side: str, scale: float = 1.0) -> SequenceSpec:
@@ -680,9 +487,15 @@ def _intervals(session: SessionConfig, duration: float, override: int | None) ->
 
 def _item_exercise(session: SessionConfig, k: int, item: SessionItem, side: str,
                    robot_file: str, patient_file: str) -> tuple[PlanningExercise, int, float]:
-    """The item's exercise for one repetition at 100 %, its repetitions and rest between."""
+    """The item's exercise for one repetition at 100 %, its repetitions and rest between.
+
+    The item's exercise's limits and the session's may only tighten the session robot's;
+    where both give a limit, the stricter holds (and the lower speed limit).
+    """
     file = session.source
     where = f"items[{k}]"
+    robot_cfg = load_robot_config(robot_file)
+    limits_at = (file, f"{where}.exercise.limits.")
     if item.movement is not None:
         spec = movement_reference(item, side)
         ex = PlanningExercise(name=item.label(), reference=spec, source=file)
@@ -693,21 +506,21 @@ def _item_exercise(session: SessionConfig, k: int, item: SessionItem, side: str,
             ex = load_exercise(path)
         except ConfigError as exc:
             raise ConfigError(f"{file}: {where}.exercise: {exc}") from None
+        limits_at = (ex.source, "limits.")
         reps = item.repetitions or ex.repetitions
         between = ex.rest.between if item.rest_between_s is None else item.rest_between_s
     else:
-        from prs3opt.config import format_validation_error
-
-        try:
-            ex = PlanningExercise.model_validate(
-                item.exercise, context={"file": file, "prefix": f"{where}.exercise."})
-        except ValidationError as exc:
-            raise ConfigError(format_validation_error(exc, file, f"{where}.exercise.")) from None
+        ex = validate_model(PlanningExercise, item.exercise, file=file,
+                            prefix=f"{where}.exercise.")
         ex = ex.model_copy(update={"source": file})
         reps = item.repetitions or ex.repetitions
         between = ex.rest.between if item.rest_between_s is None else item.rest_between_s
-    limits = LimitOverrides.model_validate({**ex.limits.overrides(),
-                                            **session.limits.overrides()})
+    check_tightens(ex.limits.overrides(), robot_cfg.limits, file=limits_at[0],
+                   prefix=limits_at[1], robot_file=robot_cfg.source)
+    check_tightens(session.limits.overrides(), robot_cfg.limits, file=file,
+                   robot_file=robot_cfg.source)
+    limits = LimitOverrides.model_validate(combine_overrides(ex.limits.overrides(),
+                                                             session.limits.overrides()))
     speeds = [s for s in (ex.speed_limit, session.speed_limit) if s is not None]
     ex = ex.model_copy(update={
         "robot": robot_file, "patient": patient_file, "mode": item.mode or session.mode,
@@ -715,6 +528,31 @@ def _item_exercise(session: SessionConfig, k: int, item: SessionItem, side: str,
         "speed_limit": min(speeds) if speeds else None,
         "verify": VerifyOptions(rate=session.rate)})
     return ex, reps, between
+
+
+def _check_budget(session: SessionConfig, items: list[tuple[PlanningExercise, int, float]],
+                  robot: RobotConfig, patient: PatientConfig) -> None:
+    """The whole session (every repetition at full range, every rest) within the duration
+    budget, its dense check and setpoint stream within the samples budget, and the patient's
+    wrench finite over each item's repetition (the repetitions are planned on their own
+    clocks)."""
+    total = session.rest_start_s + session.rest_end_s
+    for k, (ex, reps, between) in enumerate(items):
+        total += reps * ex.duration() + (reps - 1) * between
+        if k < len(items) - 1:
+            after = session.items[k].rest_after_s
+            total += session.rest_between_items_s if after is None else after
+    n = sum(reps for _, reps, _ in items)
+    what = f"the session ({len(items)} items, {n} repetitions, with their rests)"
+    check_duration(total, f"{session.source}: items", what)
+    check_samples(total, session.rate, f"{session.source}: rate", "its dense check")
+    check_samples(total, robot.drive.control_rate, f"{session.source}: items",
+                  f"its setpoint stream ({robot.source}: drive.control_rate)")
+    for ex, _, _ in items:
+        ex.check_patient(patient)
+    if patient.wrench is not None:  # and on the session's clock, for the whole-session check
+        n = min(int(np.ceil(total * 1000.0)) + 1, 2_000_000)
+        patient.wrench.check_finite(np.linspace(0.0, total, n), patient.source)
 
 
 def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = None,
@@ -754,9 +592,12 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
 
     t_start = time.perf_counter()
     session = source if isinstance(source, SessionConfig) else load_session(source)
+    if intervals is not None:
+        intervals = validate_value(Intervals, intervals, where="intervals argument")
     robot_file, patient_file = str(session.robot_path()), str(session.patient_path())
     robot = robot or load_robot(robot_file)
     patient = load_patient_config(patient_file)
+    check_session(session, robot.config, patient)
 
     # the repetitions, item by item: (item, rep, scale, exercise)
     jobs: list[tuple[int, list[float], float, PlanningExercise]] = []
@@ -767,6 +608,8 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
         warm = list(warm)[: max(reps - 1, 0)]
         scales = warm + [1.0] * (reps - len(warm))
         jobs.append((k, scales, between, ex))
+    _check_budget(session, [(ex, len(sc), between) for _, sc, between, ex in jobs],
+                  robot.config, patient)
 
     pose0: np.ndarray | None = None
     planned: dict[tuple[int, float], Plan] = {}
