@@ -31,9 +31,9 @@ point's greatest admissible b (below sqrt there, and b is bounded by that greate
 The passes are repeated until the duration no longer changes; every pass's profile keeps the
 true forces within their limits, and the tangents and chords touch sqrt at the final b.
 
-Where the reference's acceleration q'' jumps (:func:`prs3opt.ocp.transcriptions.junctions.jumps`), the path
-is crossed at rest (b = 0). At the ends of a run (next to a hold or at the ends of the
-path) b = 0 unless the path's own q' and q'' vanish there (a ramp's ends), where the
+Where the reference's acceleration q'' jumps
+(:func:`prs3opt.ocp.transcriptions.junctions.jumps`), the path is crossed at rest
+(b = 0). At the ends of a run (next to a hold or at the ends of the path) b = 0 unless the path's own q' and q'' vanish there (a ramp's ends), where the
 plan is at rest for any b and the profile may arrive and leave at speed.
 
 A wrench that depends on time cannot enter a path parametrisation (the forces would depend
@@ -48,8 +48,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from prs3opt.exceptions import InfeasiblePlan, Prs3Error
-from prs3opt.ocp.transcriptions.junctions import jumps
 from prs3opt.ocp import OcpProblem, path_coefficients, time_invariant_load
+from prs3opt.ocp.transcriptions.junctions import jumps
 
 __all__ = [
     "ReachabilityUnavailable",

@@ -36,22 +36,19 @@ ALLOWED_EDGES: set[tuple[str, str]] = set()
 #: Imports up the layers (importer, imported) allowed for now.
 ALLOWED_UPWARD: set[tuple[str, str]] = set()
 #: (file relative to the project, imported module, private name) allowed for now.
-ALLOWED_PRIVATE = {
-    # programme formats its errors with session's helper (input hardening's branch).
-    ("prs3opt/programme.py", "prs3opt.session", "_format_errors"),
-}
+ALLOWED_PRIVATE: set[tuple[str, str, str]] = set()
 #: Files allowed over MAX_LINES for now.
-ALLOWED_LONG = {
-    "prs3opt/session.py",  # 950 lines (input hardening's branch)
-}
+ALLOWED_LONG: set[str] = set()
 
 
 #: The layers of docs/architecture.md, lowest first: a module imports only from its own layer
 #: and the layers below. A name covers a module and, for a package, all its modules.
 LAYERS = (
     ("foundation", ("prs3opt.exceptions", "prs3opt.interrupts", "prs3opt.diagnostics",
-                    "prs3opt.limits", "prs3opt.expressions", "prs3opt.io", "prs3opt.units",
-                    "prs3opt.config", "prs3opt.reference", "prs3opt.exercise")),
+                    "prs3opt.limits", "prs3opt.budgets", "prs3opt.safe_yaml",
+                    "prs3opt.config_errors", "prs3opt.expressions", "prs3opt.io",
+                    "prs3opt.units", "prs3opt.config", "prs3opt.reference",
+                    "prs3opt.exercise", "prs3opt.session_config")),
     ("model", ("prs3opt.model", "prs3opt.motion", "prs3opt.verify")),
     ("planning", ("prs3opt.ocp", "prs3opt.reachability", "prs3opt.stream", "prs3opt.oracles",
                   "prs3opt.simulation",
@@ -63,7 +60,7 @@ LAYERS = (
     ("therapy", ("prs3opt.session", "prs3opt.programme")),
     ("writer", ("prs3opt.outputs",)),
     ("batch", ("prs3opt.batch",)),
-    ("commands", ("prs3opt.cli", "prs3opt")),
+    ("commands", ("prs3opt.cli", "prs3opt.cli_options", "prs3opt")),
 )
 
 

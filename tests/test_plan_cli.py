@@ -96,8 +96,8 @@ def test_infeasible_force_limit_exits_3_and_writes_nothing(
 
 def test_setpoint_forces_carry_the_ankle_moment_by_the_mujoco_prototype(tmp_path: Path) -> None:
     """The setpoints' F against an independent model: MuJoCo with the patient's ankle."""
-    from prs3opt.pipeline import prepare
     from prs3opt.oracles.prototype import Prototype
+    from prs3opt.pipeline import prepare
 
     rp = prepare(_write(tmp_path))
     sp, load = rp.setpoints, rp.plan.problem.load
