@@ -102,6 +102,17 @@ def _ends(problem, grid, ends):
     raise RuntimeError("toppra found no parametrisation, even from rest")
 
 
+def _robot_without(limits: dict):
+    """The paper robot without the limits set to None (a robot file may leave a limit out; an
+    exercise may only tighten the hardware's)."""
+    from prs3opt.config import load_robot_config
+    from prs3opt.model.robot import load_robot
+
+    cfg = load_robot_config("paper")
+    dropped = {k: None for k, v in limits.items() if v is None}
+    return load_robot(cfg.model_copy(update={"limits": cfg.limits.model_copy(update=dropped)}))
+
+
 def _nlp(exercise, limits) -> tuple[str, str]:
     from prs3opt.exceptions import Prs3Error
     from prs3opt.ocp import clear_cache
@@ -110,7 +121,7 @@ def _nlp(exercise, limits) -> tuple[str, str]:
     clear_cache()
     start = time.perf_counter()
     try:
-        plan = plan_exercise(exercise, mode="time_optimal", limits=limits)
+        plan = plan_exercise(exercise, mode="time_optimal", robot=_robot_without(limits))
     except Prs3Error as exc:
         return f"failed ({type(exc).__name__})", f"{time.perf_counter() - start:.1f}"
     return f"{plan.duration:.4f}", f"{time.perf_counter() - start:.1f}"
@@ -140,7 +151,7 @@ def main() -> None:
         base = load_exercise(name)
         for label, limits in (("forces", FORCES), ("nojerk", NO_JERK)):
             ex = base.model_copy(update={"speed_limit": None}) if label == "forces" else base
-            problem = build_problem(ex, mode="time_optimal", limits=limits)[0]
+            problem = build_problem(ex, mode="time_optimal", robot=_robot_without(limits))[0]
             runs, holds = _runs(problem)
             points = sum(run_grid(r, DEFAULT_STEP)[0].size for r in runs)
             wall, prof = _best(lambda p=problem: reachability_profile(p))

@@ -32,9 +32,10 @@ The passes are repeated until the duration no longer changes; every pass's profi
 true forces within their limits, and the tangents and chords touch sqrt at the final b.
 
 Where the reference's acceleration q'' jumps
-(:func:`prs3opt.ocp.transcriptions.junctions.jumps`), the path is crossed at rest
-(b = 0). At the ends of a run (next to a hold or at the ends of the path) b = 0 unless the path's own q' and q'' vanish there (a ramp's ends), where the
-plan is at rest for any b and the profile may arrive and leave at speed.
+(:func:`prs3opt.ocp.transcriptions.junctions.jumps`), the path is crossed at rest (b = 0).
+At the ends of a run (next to a hold or at the ends of the path) b = 0 unless the path's own
+q' and q'' vanish there (a ramp's ends), where the plan is at rest for any b and the profile
+may arrive and leave at speed.
 
 A wrench that depends on time cannot enter a path parametrisation (the forces would depend
 on when a point is passed): such a problem raises :class:`ReachabilityUnavailable`.

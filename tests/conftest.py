@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from prs3opt.config import load_robot_config
 from prs3opt.model.robot import Robot, load_robot
 
 # MODEL.md, "Parameters of the paper's robot (Table 1 in SI)", typed by hand.
@@ -74,3 +75,11 @@ def robot() -> Robot:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20240611)
+
+
+def robot_without(*keys: str, compiled: bool = True) -> Robot:
+    """The paper robot with some hardware limits left out, as a robot file may leave them out
+    (an exercise may only tighten the robot's limits, never drop one)."""
+    cfg = load_robot_config("paper")
+    limits = cfg.limits.model_copy(update=dict.fromkeys(keys))
+    return load_robot(cfg.model_copy(update={"limits": limits}), compiled=compiled)

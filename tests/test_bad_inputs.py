@@ -2,7 +2,8 @@
 
 Each case runs the command line in-process (``prs3opt.cli.main``) and asserts the exit
 status (2: configuration), exactly one line on stderr (no traceback, no "internal error"),
-and an output folder left byte for byte as it was (it is pre-filled with a sentinel file).
+and an output folder left byte for byte as it was (it is pre-filled with an earlier run's
+output, manifest included).
 Where the message must say something specific (the key, a line number, a hint, the robot's
 value) the case gives a pattern. A few cases run through a subprocess to prove the real
 exit status and stderr.
@@ -23,6 +24,7 @@ import yaml
 
 from prs3opt.cli import main
 from prs3opt.config import CONFIG_DIR
+from prs3opt.io import write_folder
 
 ROOT = Path(__file__).resolve().parents[1]
 SENTINEL = b"an earlier run's file: must survive every refusal\n"
@@ -473,14 +475,19 @@ case("unknown-command", args("optimise", PLAN_EX), "invalid choice")
 case("mjcf-patient-missing", args("export-mjcf", "paper", "--out", "{out}/m.xml", "--patient",
                                   "nobody"), "not found")
 # the writer branch refuses an --out that is a file or lies under one, before any work
-case("out-is-a-file", lambda t: ["plan", PLAN_EX, "--out", _file(t, "f.txt", "x")],
-     marks=pytest.mark.xfail(strict=False, reason="writer branch: --out pre-checks"))
-case("out-under-a-file", lambda t: ["plan", PLAN_EX, "--out", _file(t, "f.txt", "x") + "/o"],
-     marks=pytest.mark.xfail(strict=False, reason="writer branch: --out pre-checks"))
+case("out-is-a-file", lambda t: ["plan", PLAN_EX, "--out", _file(t, "f.txt", "x")])
+case("out-under-a-file", lambda t: ["plan", PLAN_EX, "--out", _file(t, "f.txt", "x") + "/o"])
 # a failed Ruckig stream names its limit with exit 3 (smoothing and the exit mapping are
 # other branches' work)
 case("ruckig-fails", plan(ex(limits={"slider_acceleration": 0.1})), "slider_acceleration",
      code=3, marks=pytest.mark.xfail(strict=False, reason="Ruckig failure: smoothing branch"))
+
+
+def _old_output(out: Path) -> dict[str, bytes]:
+    """Fill ``out`` with an earlier run's complete output (prs3opt's, with its manifest) and
+    return its snapshot: a refusal must leave it exactly as it is."""
+    write_folder(out, {"plan.csv": SENTINEL, "report.json": b"{}\n"}, command="plan")
+    return _snapshot(out)
 
 
 def _snapshot(folder: Path) -> dict[str, bytes]:
@@ -509,9 +516,7 @@ def test_bad_input_is_refused_in_one_line_and_writes_nothing(
 
     monkeypatch.chdir(tmp_path)
     out = tmp_path / "out"
-    out.mkdir()
-    (out / "keep.txt").write_bytes(SENTINEL)
-    before = _snapshot(out)
+    before = _old_output(out)
     t0 = time.perf_counter()
     got, _stdout, err = _run(build(tmp_path), capsys)
     elapsed = time.perf_counter() - t0
@@ -541,8 +546,7 @@ def test_a_real_process_exits_2_with_one_line(tmp_path: Path, text: str, extra: 
     path = tmp_path / "ex.yaml"
     path.write_text(text)
     out = tmp_path / "out"
-    out.mkdir()
-    (out / "keep.txt").write_bytes(SENTINEL)
+    before = _old_output(out)
     env = {**os.environ, "MPLBACKEND": "Agg"}
     res = subprocess.run([sys.executable, "-m", "prs3opt.cli", "plan", str(path), "--out",
                           str(out), *extra], capture_output=True, text=True, env=env,
@@ -550,7 +554,7 @@ def test_a_real_process_exits_2_with_one_line(tmp_path: Path, text: str, extra: 
     assert res.returncode == 2, res.stderr
     assert res.stderr.count("\n") == 1 and pattern in res.stderr, res.stderr
     assert res.stdout == ""
-    assert _snapshot(out) == {"keep.txt": SENTINEL}
+    assert _snapshot(out) == before
 
 
 # ---------------------------------------------------------------------- budgets fit therapy

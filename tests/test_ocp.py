@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import robot_without
 
-from prs3opt.config import load_robot_config
 from prs3opt.exceptions import InfeasiblePlan
 from prs3opt.exercise import PlanningExercise
 from prs3opt.model.robot import load_robot
@@ -37,15 +37,9 @@ def robot():
 
 @pytest.fixture(scope="module")
 def force_only_robot():
-    return _robot_without(*FORCE_ONLY)  # the exercises that leave these limits out
+    return robot_without(*FORCE_ONLY)  # the exercises that leave these limits out
 
 
-def _robot_without(*keys: str):
-    """The paper robot without some hardware limits (a robot file may leave them out; an
-    exercise may only tighten the robot's)."""
-    cfg = load_robot_config("paper")
-    return load_robot(cfg.model_copy(update={
-        "limits": cfg.limits.model_copy(update=dict.fromkeys(keys))}))
 
 
 def _exercise(mode: str, reference: dict, limits: dict | None = None, n: int = 100,
@@ -152,7 +146,7 @@ def test_speed_limit_binds_in_shaped_mode(robot) -> None:
 
 @pytest.mark.slow
 def test_time_optimal_agrees_with_independent_topp() -> None:
-    robot = _robot_without("slider_jerk")
+    robot = robot_without("slider_jerk")
     limits = {"slider_jerk": None}
     plan = plan_exercise(_exercise("time_optimal", LINE, limits, n=300), robot=robot)
     ref = plan.problem.reference

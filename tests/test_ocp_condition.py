@@ -12,12 +12,11 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
+from conftest import robot_without
 
 import prs3opt.ocp as ocp
-from prs3opt.config import load_robot_config
 from prs3opt.exceptions import InfeasiblePlan
 from prs3opt.exercise import PlanningExercise
-from prs3opt.model.robot import load_robot
 from prs3opt.ocp import condition, screening
 from prs3opt.plan import build_problem, plan_exercise
 
@@ -29,15 +28,9 @@ TILT = {"type": "expression", "duration": 2.0, "alpha": "0.25*sin(pi*t/2)**2",
 @pytest.fixture(scope="module")
 def robot():
     # without its cone and condition limits: the exercises set them (or leave them out)
-    return _robot_without("spherical_cone", "condition_max")
+    return robot_without("spherical_cone", "condition_max")
 
 
-def _robot_without(*keys: str):
-    """The paper robot without some hardware limits (a robot file may leave them out; an
-    exercise may only tighten the robot's)."""
-    cfg = load_robot_config("paper")
-    return load_robot(cfg.model_copy(update={
-        "limits": cfg.limits.model_copy(update=dict.fromkeys(keys))}))
 
 
 def _exercise(limits: dict | None = None, reference: dict | None = None, mode: str = "track",

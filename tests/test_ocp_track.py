@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import robot_without
 
-from prs3opt.config import load_robot_config
 from prs3opt.exercise import PlanningExercise
-from prs3opt.model.robot import load_robot
 from prs3opt.plan import plan_exercise
 
 #: The paper's circle with a fade so that it starts and ends at rest (sine on both axes).
@@ -22,15 +21,9 @@ FAST = {"slider_jerk": None, "slider_acceleration": None}
 
 @pytest.fixture(scope="module")
 def robot():
-    return _robot_without(*FAST)  # the exercises leave these limits out
+    return robot_without(*FAST)  # the exercises leave these limits out
 
 
-def _robot_without(*keys: str):
-    """The paper robot without some hardware limits (a robot file may leave them out; an
-    exercise may only tighten the robot's)."""
-    cfg = load_robot_config("paper")
-    return load_robot(cfg.model_copy(update={
-        "limits": cfg.limits.model_copy(update=dict.fromkeys(keys))}))
 
 
 def _exercise(reference: dict, limits: dict | None = None, patient: str | None = None,
@@ -87,7 +80,7 @@ def test_range_of_motion_binds(robot) -> None:
     foot) cuts a circle of 0.3 rad: the plan stays inside and deviates where it must."""
     big = {**CIRCLE, "semi_axes": [0.3, 0.1]}
     plan = plan_exercise(_exercise(big, {"spherical_cone": None}, patient="default"),
-                         robot=_robot_without(*FAST, "spherical_cone"))
+                         robot=robot_without(*FAST, "spherical_cone"))
     (a_lo, a_hi), _ = plan.problem.rom
     alpha = plan.dense.q[:, 1]
     assert a_lo == pytest.approx(-0.8 * np.radians(15.0), abs=1e-6)  # file: 0.261799 rad

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import robot_without
 
 from prs3opt.exercise import load_exercise
 from prs3opt.plan import build_problem
@@ -37,10 +38,15 @@ STEP = 0.01
 
 
 def _problem(name_or_path, limits, *, speed=True):
+    """The time_optimal problem of an exercise; limits given as None are left out of the
+    robot file (an exercise may only tighten the hardware's), the others tighten them."""
     ex = load_exercise(name_or_path)
     if not speed:
         ex = ex.model_copy(update={"speed_limit": None})
-    return build_problem(ex, mode="time_optimal", limits=limits)[0]
+    dropped = [k for k, v in limits.items() if v is None]
+    tighter = {k: v for k, v in limits.items() if v is not None}
+    return build_problem(ex, mode="time_optimal", robot=robot_without(*dropped),
+                         limits=tighter)[0]
 
 
 def _undamped(problem):
