@@ -221,6 +221,10 @@ class Drive(ConfigModel):
     """Ball-screw (and coupling) inertia about its axis, kg m^2."""
     viscous_friction: NonNegative = 40.0
     """Viscous friction of screw and guide referred to the slider, N s/m."""
+    coulomb_friction: NonNegative = 0.0
+    """Coulomb (dry) friction of screw and guide referred to the slider, N: a force
+    F_c sgn(dH) against the slider's motion (smoothed near zero speed, see
+    :mod:`prs3opt.drive`)."""
     force_limit: Positive = 300.0
     """Peak thrust the drive can produce on the slider (current limit times the force
     constant), N."""

@@ -358,6 +358,21 @@ class Robot:
             index=first, time=float(t[first]), condition=which, excess=excess,
         )
 
+    # ------------------------------------------------------------------ drive
+    def drive_thrust(self, q, dq, ddq, load: Load | None = None, t=None) -> np.ndarray:
+        """Drive thrust u (N, 3), N: u = F + m_r ddH + b dH + F_c s(dH) (:mod:`prs3opt.drive`).
+
+        F is the inverse dynamics (with ``load`` at times ``t``, as in
+        :meth:`inverse_dynamics`), H the slider heights along the motion q, dq, ddq (N, 3),
+        and m_r, b, F_c the reflected rotor inertia and the viscous and Coulomb friction of
+        the robot's ``drive:``.
+        """
+        from prs3opt.drive import drive_thrust
+
+        force = self.inverse_dynamics(q, dq, ddq, load=load, t=t)
+        s = self.slider_motion(q, dq, ddq)
+        return drive_thrust(self.config.drive, force, s.dH, s.ddH)
+
 
 def load_robot(ref: str | Path | RobotConfig, *, compiled: bool = True) -> Robot:
     """Load a robot by config name (``"paper"``), path, or from a RobotConfig."""

@@ -8,7 +8,7 @@ with viscous friction b, pushed by a thrust limited to the drive's peak force:
     m s^2 X = U - b s X,      P(s) = 1 / (m s^2 + b s).
 
 The controller is the feedforward thrust of the setpoint stream (inverse dynamics with the
-load, plus m_r ddH + b dH) plus a state feedback on the position error x = H - H_ref, its
+load, plus m_r ddH + b dH + F_c s(dH)) plus a state feedback on the position error x = H - H_ref, its
 rate and its integral, designed by pole placement with python-control (Ackermann's formula,
 a triple real closed-loop pole at -omega, for the mean mass) and implemented at the control
 rate: the position error is sampled each cycle, its rate is the backward difference, the
@@ -20,8 +20,9 @@ python-control at the smallest, mean and largest reflected mass.
 The closed loop is simulated on the nonlinear model: the drives' thrusts u act on the
 sliders, whose rotor inertia and friction are added to the mechanism's dynamics,
 
-    (M + m_r J^T J) ddq = J^T (u - b dH - m_r dJ dq) + tau_ext - h - g,
+    (M + m_r J^T J) ddq = J^T (u - b dH - F_c s(dH) - m_r dJ dq) + tau_ext - h - g,
 
+(the drive model of :mod:`prs3opt.drive`, with its smoothed Coulomb friction F_c s(dH)),
 integrated with RK4 over each 1 ms cycle with the thrust held, the controller inside the same
 CasADi step function, and the whole run chained with ``mapaccum``.
 """
@@ -40,6 +41,7 @@ import casadi as ca
 import control as ct
 import numpy as np
 
+from prs3opt.drive import friction_force
 from prs3opt.dynamics import LOAD_FIELDS
 from prs3opt.exceptions import ConfigError
 from prs3opt.io import write_json
@@ -481,27 +483,29 @@ class Tracking:
 
 
 _PARAMS = ("kp", "kv", "ki", "m_r", "b", "force_limit", "dt", "ankle_kx", "ankle_ky",
-           "ankle_dx", "ankle_dy")
+           "ankle_dx", "ankle_dy", "F_c")
 _LOOPS: dict[tuple[str, int, int], ca.Function] = {}
 
 
 def drive_dynamics(robot: Robot) -> ca.Function:
-    """The mechanism with its drives: ddq = f(q, dq, u, load, m_r, b).
+    """The mechanism with its drives: ddq = f(q, dq, u, load, m_r, b, F_c).
 
-    (M + m_r J^T J) ddq = J^T (u - b J dq - m_r dJ dq) + tau_ext - h - g, with u the three
-    drive thrusts (N), m_r the reflected rotor inertia (kg) and b the viscous friction
-    (N s/m) at each slider.
+    (M + m_r J^T J) ddq = J^T (u - b J dq - F_c s(J dq) - m_r dJ dq) + tau_ext - h - g, with
+    u the three drive thrusts (N), m_r the reflected rotor inertia (kg), b the viscous
+    friction (N s/m) and F_c the Coulomb friction (N) at each slider, s the smoothed sign of
+    :func:`prs3opt.drive.coulomb_sign` (the drive model of :mod:`prs3opt.drive`).
     """
     chain, dyn = robot.model.chain, robot.model.dynamics
     u, m_r, b = ca.SX.sym("u", 3), ca.SX.sym("m_r"), ca.SX.sym("b")
+    f_c = ca.SX.sym("F_c")
     jac = chain.jacobian
     jdq = ca.substitute(chain.ddH, chain.ddq, ca.SX.zeros(3))
     mass = dyn.mass_matrix + m_r * (jac.T @ jac)
-    rhs = jac.T @ (u - b * (jac @ chain.dq) - m_r * jdq)
+    rhs = jac.T @ (u - friction_force(jac @ chain.dq, b, f_c) - m_r * jdq)
     rhs += dyn.external - dyn.velocity_terms - dyn.gravity_terms
     ddq = ca.solve(mass, rhs)
-    return ca.Function("drive_dynamics", [chain.q, chain.dq, u, dyn.load, m_r, b], [ddq],
-                       ["q", "dq", "u", "load", "m_r", "b"], ["ddq"], {"cse": True})
+    return ca.Function("drive_dynamics", [chain.q, chain.dq, u, dyn.load, m_r, b, f_c], [ddq],
+                       ["q", "dq", "u", "load", "m_r", "b", "F_c"], ["ddq"], {"cse": True})
 
 
 def _loop_step(robot: Robot, substeps: int) -> ca.Function:
@@ -511,7 +515,8 @@ def _loop_step(robot: Robot, substeps: int) -> ca.Function:
     x, c = ca.SX.sym("x", 6), ca.SX.sym("c", 9)
     ref, uff, lv = ca.SX.sym("ref", 3), ca.SX.sym("uff", 3), ca.SX.sym("load", 25)
     par = ca.SX.sym("par", len(_PARAMS))
-    kp, kv, ki, m_r, b, fmax, dt, akx, aky, adx, ady = (par[i] for i in range(len(_PARAMS)))
+    kp, kv, ki, m_r, b, fmax, dt, akx, aky, adx, ady, f_c = (
+        par[i] for i in range(len(_PARAMS)))
     sigma, e_prev, u_held = c[0:3], c[3:6], c[6:9]
     y = heights(x[0:3])
     err = y - ref
@@ -526,7 +531,7 @@ def _loop_step(robot: Robot, substeps: int) -> ca.Function:
         mx, my = ankle_moment(s[0:3], s[3:6], (akx, aky), (adx, ady))
         extra = ca.SX.zeros(25)
         extra[_ANKLE], extra[_ANKLE + 1] = mx, my
-        return ca.vertcat(s[3:6], f(s[0:3], s[3:6], u_held, lv + extra, m_r, b))
+        return ca.vertcat(s[3:6], f(s[0:3], s[3:6], u_held, lv + extra, m_r, b, f_c))
 
     s = x
     for _ in range(substeps):
@@ -608,7 +613,8 @@ def simulate_servo(robot: Robot, setpoints: Setpoints, design: ServoDesign, *,
     lv = np.broadcast_to(robot.load_vectors(bare, n, setpoints.t), (n, 25))
     ankle = (0.0,) * 4 if load is None else (*load.stiffness, *load.damping)
     par = np.array([design.kp, design.kv, design.ki, drive.reflected_inertia(),
-                    drive.viscous_friction, drive.force_limit, dt, *ankle])
+                    drive.viscous_friction, drive.force_limit, dt, *ankle,
+                    drive.coulomb_friction])
     x0 = np.concatenate([setpoints.q[0], setpoints.dq[0]])
     u0 = np.clip(0.5 * (setpoints.thrust[0] + setpoints.thrust[min(1, n - 1)])
                  if feedforward else np.zeros(3), -drive.force_limit, drive.force_limit)

@@ -41,6 +41,7 @@ from ruckig import (
 )
 
 from prs3opt.config import Limits
+from prs3opt.drive import drive_thrust
 from prs3opt.exceptions import ConfigError, Prs3Error, VerificationError
 from prs3opt.io import write_csv
 from prs3opt.load import Load
@@ -441,7 +442,7 @@ class StreamCheck:
     F : numpy.ndarray, shape (N, 3)
         Actuator forces on the sliders from inverse dynamics with the load, N.
     thrust : numpy.ndarray, shape (N, 3)
-        Feedforward drive thrust F + m_r ddH + b dH (reflected rotor inertia, friction), N.
+        Feedforward drive thrust F + m_r ddH + b dH + F_c s(dH) (:mod:`prs3opt.drive`), N.
     margins : dict of str to float
         Smallest margin of every limit over the stream (positive: satisfied), in the
         limit's unit.
@@ -542,7 +543,7 @@ def recheck_stream(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
     seed : numpy.ndarray, shape (3,), optional
         Initial guess of the first pose for forward kinematics (default home).
     check_thrust : bool
-        Also require |F + m_r ddH + b dH| <= drive.force_limit (default True).
+        Also require |F + m_r ddH + b dH + F_c s(dH)| <= drive.force_limit (default True).
     angle_bounds : tuple, optional
         ((alpha_lo, alpha_hi), (beta_lo, beta_hi)), rad: the patient's range of motion
         (``PatientConfig.angle_bounds()``), checked on the forward-kinematics poses.
@@ -594,7 +595,7 @@ def recheck_stream(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
     _record(margins, violations, "force_max", hi - force, t, force, hi, "N")
     _record(margins, violations, "force_min", force - lo, t, force, lo, "N")
     drive = robot.config.drive
-    thrust = force + drive.reflected_inertia() * ddH + drive.viscous_friction * dH
+    thrust = drive_thrust(drive, force, dH, ddH)  # prs3opt.drive: F + m_r ddH + friction
     if check_thrust:
         _record(margins, violations, "drive_thrust", drive.force_limit - np.abs(thrust), t,
                 thrust, drive.force_limit, "N")
@@ -664,7 +665,7 @@ class Setpoints:
     F : numpy.ndarray, shape (N, 3)
         Feedforward actuator forces on the sliders (inverse dynamics with the load), N.
     thrust : numpy.ndarray, shape (N, 3)
-        Feedforward drive thrust F + m_r ddH + b dH, N.
+        Feedforward drive thrust F + m_r ddH + b dH + F_c s(dH), N.
     q, dq, ddq : numpy.ndarray, shape (N, 3)
         Platform pose (z, alpha, beta) from forward kinematics and its derivatives.
     deviation : Deviation

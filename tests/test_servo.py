@@ -118,12 +118,12 @@ def test_drive_dynamics_against_the_robot(robot, rng):
     for i in range(5):
         # the ankle's passive moment depends on the state: the load vector at this state
         lv = robot.load_vectors(load, 1, None, q[i:i + 1], dq[i:i + 1])[0]
-        ddq0 = f(q[i], dq[i], u[i], lv, 0.0, 0.0).full().ravel()
+        ddq0 = f(q[i], dq[i], u[i], lv, 0.0, 0.0, 0.0).full().ravel()
         ref = robot.forward_dynamics(q[i], dq[i], u[i],
                                      load=Load.from_patient(load_patient_config("default")))
         np.testing.assert_allclose(ddq0, ref[0], rtol=1e-9, atol=1e-9)
         m_r, b = 10.0, 40.0
-        ddq = f(q[i], dq[i], u[i], lv, m_r, b).full().ravel()
+        ddq = f(q[i], dq[i], u[i], lv, m_r, b, 0.0).full().ravel()
         sm = robot.slider_motion(q[i], dq[i], ddq)
         force = robot.inverse_dynamics(q[i], dq[i], ddq,
                                        load=Load.from_patient(load_patient_config("default")))

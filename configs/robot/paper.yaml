@@ -31,6 +31,7 @@ drive:                     # all assumptions: the paper gives no drive data
   motor_inertia: 1.8e-5    # kg m^2, rotor of a 200 W class servo motor
   screw_inertia: 0.8e-5    # kg m^2, screw and coupling
   viscous_friction: 40.0   # N s/m, screw and guide, referred to the slider
+  coulomb_friction: 0.0    # N, dry friction of screw and guide at the slider (none known: identify it)
   force_limit: 300.0       # N, peak thrust (current limit x force constant)
   control_rate: 1000.0     # Hz, servo loop and setpoint rate
   sensor_rate: 1000.0      # Hz, encoder sampling
