@@ -266,6 +266,84 @@ def cmd_batch(args: argparse.Namespace) -> int:
     return 0 if result.ok else 3
 
 
+# ---------------------------------------------------------------- identification (issue 18)
+def cmd_identify(args: argparse.Namespace) -> int:
+    """Identify the robot's masses, inertias and drive data from a log (t,H1..H3,u1..u3):
+    robot.yaml, report.json and figures."""
+    from prs3opt.identification import identification_files, identify, read_log, write_files
+    from prs3opt.robot import load_robot
+
+    log = read_log(args.log)
+    ident = identify(log, load_robot(args.robot), holdout=args.holdout, cutoff=args.cutoff,
+                     max_relative_error=args.max_relative_error)
+    written = write_files(identification_files(ident), _out(args))
+    rep = ident.report()
+    print(f"identified {rep['identified_robot']} from {log.source}: {log.t.size} rows at"
+          f" {log.rate:g} Hz, filter cut-off {rep['filter']['cutoff_hz']:.3g} Hz,"
+          f" {rep['base_parameters']['rank']} base parameters")
+    print(f"kept nominal (not excited): {', '.join(rep['not_excited']) or 'none'}")
+    for part, e in rep["prediction"].items():
+        print(f"thrust prediction on the {part.replace('_', '-')} part: identified"
+              f" {e['identified']['rms_N']:.3g} N RMS ({100 * e['identified']['relative_rms']:.2f}"
+              f" %), nominal {e['nominal']['rms_N']:.3g} N RMS"
+              f" ({100 * e['nominal']['relative_rms']:.2f} %)")
+    print(f"wrote {len(written)} files into {_out(args)} in {ident.wall_time:.2f} s")
+    return 0
+
+
+def cmd_excitation(args: argparse.Namespace) -> int:
+    """Design the optimal excitation motion for identification, plan and verify it:
+    plan.csv, setpoints.csv, report.json and figures."""
+    from prs3opt.identification import excitation_files, plan_excitation, write_files
+    from prs3opt.robot import load_robot
+
+    exc = plan_excitation(load_robot(args.robot), duration=args.duration, period=args.period,
+                          harmonics=args.harmonics, max_iter=args.max_iter)
+    written = write_files(excitation_files(exc), _out(args))
+    d = exc.design
+    print(f"excitation for {exc.plan.plan.problem.robot.config.name}: {exc.plan.plan.duration:g}"
+          f" s, {d.motion.harmonics} harmonics of a {d.motion.period:g} s period; IPOPT"
+          f" {d.status} in {d.iterations} iterations, {d.solve_time:.1f} s")
+    print(f"condition number of the base regressor: {exc.condition:.4g} (hand-written"
+          f" multi-sine of the same length: {exc.multisine_condition:.4g})")
+    print(f"wrote {len(written)} files into {_out(args)}")
+    return 0
+
+
+def _add_identification_commands(sub) -> None:
+    """The ``identify`` and ``excitation`` sub-commands."""
+    from prs3opt.identification.excitation import (
+        DEFAULT_DURATION,
+        DEFAULT_HARMONICS,
+        DEFAULT_PERIOD,
+    )
+    from prs3opt.identification.fit import MAX_RELATIVE_ERROR
+    from prs3opt.identification.identify import DEFAULT_HOLDOUT
+
+    idf = sub.add_parser("identify", help="identify masses, inertias and drive data from a log",
+                         description=cmd_identify.__doc__)
+    idf.add_argument("log", help="log file (.csv or .parquet): t,H1,H2,H3,u1,u2,u3 in SI")
+    idf.add_argument("--robot", required=True, help="nominal robot name or file")
+    idf.add_argument("--out", required=True, help="output folder")
+    idf.add_argument("--holdout", type=float, default=DEFAULT_HOLDOUT,
+                     help="fraction of the log's end held out to test the prediction")
+    idf.add_argument("--cutoff", type=float, help="filter cut-off, Hz (default: from the data)")
+    idf.add_argument("--max-relative-error", type=float, default=MAX_RELATIVE_ERROR,
+                     help="largest relative standard error of an identified parameter")
+    idf.set_defaults(func=cmd_identify)
+    exc = sub.add_parser("excitation", help="design the optimal excitation for identification",
+                         description=cmd_excitation.__doc__)
+    exc.add_argument("--robot", required=True, help="robot name or file")
+    exc.add_argument("--out", required=True, help="output folder")
+    exc.add_argument("--duration", type=float, default=DEFAULT_DURATION,
+                     help="length, s (a whole number of periods, at most 60 s)")
+    exc.add_argument("--period", type=float, default=DEFAULT_PERIOD, help="period, s")
+    exc.add_argument("--harmonics", type=int, default=DEFAULT_HARMONICS,
+                     help="harmonics of the Fourier series")
+    exc.add_argument("--max-iter", type=int, default=150, help="IPOPT iterations of the design")
+    exc.set_defaults(func=cmd_excitation)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``prs3opt`` command."""
     p = argparse.ArgumentParser(
@@ -336,6 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
     mj = add("export-mjcf", cmd_export_mjcf, "write the MuJoCo model of a robot", "robot",
              "robot name or file", "output .xml file")
     mj.add_argument("--patient", help="patient whose payload is added to the platform")
+    _add_identification_commands(sub)
     return p
 
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from prs3opt.exceptions import Prs3Error
+from prs3opt.identification.log import LogError
 from prs3opt.identification.parameters import NAMES, PARAMETERS, physical_constraints
 from prs3opt.identification.regressor import BaseParameters, base_parameters
 
@@ -39,8 +39,8 @@ _CONSTRAINT_NAMES = tuple(f"{p.name} >= floor" for p in PARAMETERS) + (
     "Jx + Jy >= Jz", "Jy + Jz >= Jx", "Jz + Jx >= Jy")
 
 
-class FitError(Prs3Error):
-    """The fit could not be computed (the QP failed)."""
+class FitError(LogError):
+    """The log could not be fitted (the physically consistent QP failed)."""
 
 
 @dataclass(frozen=True, eq=False)
