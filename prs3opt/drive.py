@@ -9,7 +9,7 @@ with F_i the mechanism's slider force (inverse dynamics), m_r = (J_motor + J_scr
 (2 pi / lead)^2 the reflected rotor inertia (kg), b the viscous friction (N s/m) and F_c the
 Coulomb friction (N), all referred to the slider (``drive:`` in the robot file). The sign of
 the slider speed is smoothed over v_s = :data:`COULOMB_SMOOTHING` (0.5 mm/s): s(v) is within
-2 % of sgn(v) above 1.15 mm/s, within 1e-6 above 3.6 mm/s, odd, and its slope F_c / v_s
+2 % of sgn(v) above 1.15 mm/s, within 1e-6 above 3.8 mm/s, odd, and its slope F_c / v_s
 keeps the closed-loop simulation's integrator stable. This is the one drive model: the robot's
 :meth:`~prs3opt.robot.Robot.drive_thrust`, the setpoint stream's thrust check, the servo's
 plant and the identification regressor all use these functions.

@@ -108,16 +108,18 @@ def _least_squares(w: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 def _qp(w: np.ndarray, y: np.ndarray, free: list[int], phi: np.ndarray, c: np.ndarray,
         lo: np.ndarray) -> np.ndarray:
-    """min |W_f x - y|^2 subject to C phi >= lo with phi[free] = x (IPOPT)."""
+    """min |W[:, free] x - y|^2 subject to C phi >= lo with phi[free] = x (IPOPT)."""
     fixed = [k for k in range(phi.size) if k not in free]
     x = ca.SX.sym("x", len(free))
-    h = w.T @ w / w.shape[0]
-    g = w.T @ y / w.shape[0]
+    wf = w[:, free]
+    h = wf.T @ wf / wf.shape[0]
+    g = wf.T @ y / wf.shape[0]
     obj = 0.5 * ca.dot(x, ca.mtimes(ca.DM(h), x)) - ca.dot(ca.DM(g), x)
     cons = ca.mtimes(ca.DM(c[:, free]), x) + ca.DM(c[:, fixed] @ phi[fixed])
     solver = ca.nlpsol("fit", "ipopt", {"x": x, "f": obj, "g": cons},
                        {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                        "ipopt.tol": 1e-12, "ipopt.max_iter": 500})
+                        "ipopt.tol": 1e-12, "ipopt.max_iter": 500,
+                        "ipopt.bound_relax_factor": 0.0})
     start = np.maximum(phi[free], 0.01)
     out = solver(x0=start, lbg=lo, ubg=np.inf)
     status = solver.stats()["return_status"]

@@ -101,15 +101,15 @@ def _from_table(table: np.ndarray, source: str, csv_file: bool) -> Log:
     if bad.any():
         k, c = np.argwhere(bad)[0]
         raise LogError(f"{_row(source, int(k), csv_file)}: column {LOG_COLUMNS[c]}: value"
-                       f" {table[k, c]!r} is not a finite number")
+                       f" {float(table[k, c])!r} is not a finite number")
     if table.shape[0] < MIN_SAMPLES:
         raise LogError(f"{source}: {table.shape[0]} rows; a log needs at least {MIN_SAMPLES}")
     t = table[:, 0]
     dt = np.diff(t)
     if not np.all(dt > 0):
         k = int(np.argmax(~(dt > 0))) + 1
-        raise LogError(f"{_row(source, k, csv_file)}: column t: value {t[k]!r} s does not"
-                       f" increase (previous row {t[k - 1]!r} s)")
+        raise LogError(f"{_row(source, k, csv_file)}: column t: value {float(t[k])!r} s does"
+                       f" not increase (previous row {float(t[k - 1])!r} s)")
     step = float(np.median(dt))
     off = np.abs(dt - step) > SAMPLING_TOLERANCE * step
     if off.any():
@@ -117,7 +117,7 @@ def _from_table(table: np.ndarray, source: str, csv_file: bool) -> Log:
         what = (f"a gap of {dt[k - 1]:.6g} s ({round(dt[k - 1] / step) - 1} samples missing)"
                 if dt[k - 1] > 1.5 * step else
                 f"a sample interval of {dt[k - 1]:.6g} s")
-        raise LogError(f"{_row(source, k, csv_file)}: column t: value {t[k]!r} s: {what}"
+        raise LogError(f"{_row(source, k, csv_file)}: column t: value {float(t[k])!r} s: {what}"
                        f" where the log is sampled every {step:.6g} s: allowed: uniform"
                        f" sampling within {100 * SAMPLING_TOLERANCE:g} %")
     return Log(t.copy(), table[:, 1:4].copy(), table[:, 4:7].copy(), source)

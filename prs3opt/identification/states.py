@@ -7,13 +7,15 @@ Their derivatives come from a zero-phase low-pass filter (a Butterworth filter o
 central differences (``numpy.gradient``) of the filtered poses.
 
 The cut-off is chosen from the data (:func:`choose_cutoff`): the Welch power spectrum of the
-slider heights has a flat floor where only the encoder's noise remains (the quantisation of
-a 1 um encoder gives q^2 / 12 per Nyquist band); the noise floor is the median of the
-spectrum above a quarter of the sampling rate, and the cut-off is the highest frequency at
-which any slider's spectrum is still :data:`SIGNAL_TO_NOISE` (10) times above it, clamped to
+slider heights (segments of N/8 samples, 64 to 1024) has a flat floor where only the
+encoder's noise remains (the quantisation of a 1 um encoder gives q^2 / 12 per Nyquist band);
+the noise floor is the median of the spectrum above a quarter of the sampling rate, and the
+cut-off is the highest frequency at which any slider's spectrum (running median over five
+bins) is still :data:`SIGNAL_TO_NOISE` (10) times above it, clamped to
 [:data:`MIN_CUTOFF`, rate / 5]. Above it the encoder shows noise, not motion; below it the
-filter passes the motion unchanged. The samples within two periods of the cut-off of either end
-(where the filter's start-up lingers) are dropped.
+filter passes the motion unchanged. The samples within :data:`TRIM_PERIODS` (6) periods of the
+cut-off of either end (where the filter's start-up and padding disturb the accelerations) are
+dropped.
 
 Only the states are filtered, not the thrusts: the thrust's noise is white and averages out
 in the least-squares fit, and filtering it would smear the Coulomb friction's sign changes
@@ -26,6 +28,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.ndimage
 import scipy.signal
 
 from prs3opt.exceptions import KinematicsError
@@ -36,6 +39,7 @@ __all__ = [
     "FILTER_ORDER",
     "SIGNAL_TO_NOISE",
     "MIN_CUTOFF",
+    "TRIM_PERIODS",
     "CutoffChoice",
     "States",
     "choose_cutoff",
@@ -48,6 +52,9 @@ FILTER_ORDER = 4
 SIGNAL_TO_NOISE = 10.0
 #: Lowest cut-off, Hz.
 MIN_CUTOFF = 1.0
+#: Periods of the cut-off frequency dropped at each end of the log (the filter's start-up and
+#: its reflected padding disturb the second derivative there).
+TRIM_PERIODS = 6.0
 
 
 @dataclass(frozen=True)
@@ -111,11 +118,12 @@ def choose_cutoff(H: np.ndarray, rate: float) -> CutoffChoice:
     See the module's docstring for the rule.
     """
     x = np.asarray(H, dtype=float) - np.mean(H, axis=0)
-    nper = int(min(x.shape[0], 2 ** round(math.log2(max(rate * 2.0, 64)))))
-    f, p = scipy.signal.welch(x, fs=rate, axis=0, nperseg=nper)
+    nper = int(max(64, min(1024, 2 ** math.floor(math.log2(max(x.shape[0] // 8, 1))))))
+    f, p = scipy.signal.welch(x, fs=rate, axis=0, nperseg=min(nper, x.shape[0]))
     high = f > rate / 4
     floor = float(np.max(np.median(p[high], axis=0))) if high.any() else 0.0
-    above = np.flatnonzero(np.max(p, axis=1) > SIGNAL_TO_NOISE * max(floor, 1e-300))
+    smooth = scipy.ndimage.median_filter(np.max(p, axis=1), size=5, mode="nearest")
+    above = np.flatnonzero(smooth > SIGNAL_TO_NOISE * max(floor, 1e-300))
     band = float(f[above[-1]]) if above.size else MIN_CUTOFF
     cutoff = float(min(max(band, MIN_CUTOFF), rate / 5))
     return CutoffChoice(cutoff, floor, band, "spectrum")
@@ -160,7 +168,7 @@ def estimate_states(log: Log, robot: Robot, *, cutoff: float | None = None) -> S
     dt = 1.0 / rate
     dq = np.gradient(q, dt, axis=0)
     ddq = np.gradient(dq, dt, axis=0)
-    trim = int(math.ceil(2.0 * rate / choice.cutoff)) + 2
+    trim = int(math.ceil(TRIM_PERIODS * rate / choice.cutoff)) + 2
     n = log.t.size
     if n - 2 * trim < 50:
         raise LogError(f"{log.source}: {n} rows are too few for a filter cut-off of"
