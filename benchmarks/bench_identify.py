@@ -63,7 +63,8 @@ def main() -> None:
     print(f"excitation: {exc.plan.plan.duration:g} s, IPOPT {exc.design.status} in"
           f" {exc.design.iterations} iterations ({exc.design.solve_time:.1f} s), planned and"
           f" verified in {t_exc:.1f} s in all")
-    print(f"condition number: designed {exc.condition:.4g}, multi-sine {exc.multisine_condition:.4g}")
+    print(f"condition number: designed {exc.condition:.4g},"
+          f" multi-sine {exc.multisine_condition:.4g}")
     sp = exc.plan.setpoints
     design = design_servo(plant_model(robot, sp.q))
     ms_sp = multisine_setpoints(robot, exc)

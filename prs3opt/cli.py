@@ -312,13 +312,14 @@ def cmd_excitation(args: argparse.Namespace) -> int:
 
 def _add_identification_commands(sub) -> None:
     """The ``identify`` and ``excitation`` sub-commands."""
-    from prs3opt.identification.excitation import (
+    from prs3opt.identification.options import (
         DEFAULT_DURATION,
         DEFAULT_HARMONICS,
+        DEFAULT_HOLDOUT,
+        DEFAULT_MAX_ITER,
         DEFAULT_PERIOD,
+        MAX_RELATIVE_ERROR,
     )
-    from prs3opt.identification.fit import MAX_RELATIVE_ERROR
-    from prs3opt.identification.identify import DEFAULT_HOLDOUT
 
     idf = sub.add_parser("identify", help="identify masses, inertias and drive data from a log",
                          description=cmd_identify.__doc__)
@@ -340,7 +341,8 @@ def _add_identification_commands(sub) -> None:
     exc.add_argument("--period", type=float, default=DEFAULT_PERIOD, help="period, s")
     exc.add_argument("--harmonics", type=int, default=DEFAULT_HARMONICS,
                      help="harmonics of the Fourier series")
-    exc.add_argument("--max-iter", type=int, default=150, help="IPOPT iterations of the design")
+    exc.add_argument("--max-iter", type=int, default=DEFAULT_MAX_ITER,
+                     help="IPOPT iterations of the design")
     exc.set_defaults(func=cmd_excitation)
 
 

@@ -8,9 +8,10 @@ with viscous friction b, pushed by a thrust limited to the drive's peak force:
     m s^2 X = U - b s X,      P(s) = 1 / (m s^2 + b s).
 
 The controller is the feedforward thrust of the setpoint stream (inverse dynamics with the
-load, plus m_r ddH + b dH + F_c s(dH)) plus a state feedback on the position error x = H - H_ref, its
-rate and its integral, designed by pole placement with python-control (Ackermann's formula,
-a triple real closed-loop pole at -omega, for the mean mass) and implemented at the control
+load, plus m_r ddH + b dH + F_c s(dH)) plus a state feedback on the position error
+x = H - H_ref, its rate and its integral, designed by pole placement with python-control
+(Ackermann's formula, a triple real closed-loop pole at -omega, for the mean mass) and
+implemented at the control
 rate: the position error is sampled each cycle, its rate is the backward difference, the
 integral is forward Euler with conditional-integration anti-windup, and the command is
 applied at the next cycle (one sample of computation delay, zero-order hold). The margins,

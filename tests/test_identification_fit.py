@@ -13,7 +13,7 @@ from prs3opt.identification import (
     parameter_vector,
     perturbed_robot,
     physical_constraints,
-    regressor,
+    thrust_regressor,
 )
 
 
@@ -35,7 +35,7 @@ def test_noise_free_recovery_of_the_base_parameters(robot, motion):
     the fit recovers every base parameter to 1e-8 (relative)."""
     truth = load_robot(perturbed_robot(robot.config, seed=4))
     u = truth.drive_thrust(*motion)
-    y = regressor(robot).evaluate(*motion)
+    y = thrust_regressor(robot).evaluate(*motion)
     nominal = parameter_vector(robot.config)
     fit = fit_parameters(y, u, nominal, parameter_scales(robot.config))
     assert not fit.constrained
@@ -52,7 +52,7 @@ def test_a_vertical_motion_keeps_the_unexcited_parameters_nominal(robot):
     truth = load_robot(perturbed_robot(robot.config, seed=5))
     u = truth.drive_thrust(m.q, m.dq, m.ddq)
     nominal = parameter_vector(robot.config)
-    fit = fit_parameters(regressor(robot).evaluate(m.q, m.dq, m.ddq), u, nominal,
+    fit = fit_parameters(thrust_regressor(robot).evaluate(m.q, m.dq, m.ddq), u, nominal,
                          parameter_scales(robot.config))
     assert fit.base.rank == 4
     assert {"link_inertia", "platform_inertia_x", "platform_inertia_y",
@@ -75,7 +75,7 @@ def test_noise_marks_weak_parameters_as_not_excited(robot, motion):
     rng = np.random.default_rng(0)
     u = truth.drive_thrust(*motion) + 0.5 * rng.standard_normal((motion[0].shape[0], 3))
     nominal = parameter_vector(robot.config)
-    fit = fit_parameters(regressor(robot).evaluate(*motion), u, nominal,
+    fit = fit_parameters(thrust_regressor(robot).evaluate(*motion), u, nominal,
                          parameter_scales(robot.config), max_relative_error=0.1)
     assert "platform_inertia_z" in fit.unexcited
     assert "not excited enough" in fit.reasons["platform_inertia_z"]
@@ -108,7 +108,7 @@ def test_physical_consistency_is_enforced(robot, motion):
     """Unphysical truths (negative Coulomb friction; a platform breaking the triangle
     inequality): the fit satisfies every physical constraint, some active, and reaches the
     optimum an independent solver (SLSQP) finds."""
-    y = regressor(robot).evaluate(*motion)
+    y = thrust_regressor(robot).evaluate(*motion)
     scales = parameter_scales(robot.config)
     nominal = parameter_vector(robot.config)
     c, lo, _ = physical_constraints(scales)

@@ -11,8 +11,8 @@ from prs3opt.identification import (
     config_with_parameters,
     parameter_scales,
     parameter_vector,
-    regressor,
     structural_base,
+    thrust_regressor,
 )
 from prs3opt.servo import drive_dynamics
 
@@ -38,7 +38,7 @@ def test_regressor_times_parameters_is_the_inverse_dynamics(robot):
     """Y theta = F + m_r ddH + b dH + F_c s(dH) to 1e-12 (relative), at random poses, rates
     and parameters; the reference is each random robot's own inverse dynamics."""
     rng = np.random.default_rng(7)
-    reg = regressor(robot)
+    reg = thrust_regressor(robot)
     for _ in range(4):
         theta = _random_parameters(robot, rng)
         other = load_robot(config_with_parameters(robot.config, theta))
@@ -100,7 +100,7 @@ def test_vertical_motion_has_four_base_parameters(robot):
     q[:, 0] = rng.uniform(-0.03, 0.03, n)
     dq[:, 0] = rng.normal(0.0, 0.1, n)
     ddq[:, 0] = rng.normal(0.0, 2.0, n)
-    y = regressor(robot).evaluate(q, dq, ddq).reshape(-1, 10)
+    y = thrust_regressor(robot).evaluate(q, dq, ddq).reshape(-1, 10)
     base = base_parameters(y, parameter_scales(robot.config))
     assert base.rank == 4
     names = {NAMES[i] for i in base.independent}
@@ -120,7 +120,7 @@ def test_structural_dependency_holds_on_unseen_states(robot):
     assert base.rank == 9 and [NAMES[i] for i in base.dependent] == ["link_inertia"]
     rng = np.random.default_rng(11)
     q, dq, ddq = _states(rng, 100)
-    w = regressor(robot).evaluate(q, dq, ddq).reshape(-1, 10) * base.scales
+    w = thrust_regressor(robot).evaluate(q, dq, ddq).reshape(-1, 10) * base.scales
     ind, dep = list(base.independent), list(base.dependent)
     residual = w[:, dep] - w[:, ind] @ base.combination
     assert np.abs(residual).max() <= 1e-10 * np.abs(w).max()
@@ -130,5 +130,5 @@ def test_structural_dependency_holds_on_unseen_states(robot):
     null[dep] = 1.0
     null[ind] = -base.combination[:, 0]
     other = theta + 2e-4 * null * base.scales
-    y = regressor(robot).evaluate(q, dq, ddq)
+    y = thrust_regressor(robot).evaluate(q, dq, ddq)
     np.testing.assert_allclose(y @ other, y @ theta, rtol=1e-11, atol=1e-10)

@@ -3,7 +3,7 @@
 The chain (docs/identification.md): a log (:mod:`~prs3opt.identification.log`) gives the
 motion (:mod:`~prs3opt.identification.states`), the exact regressor of the thrust
 (:mod:`~prs3opt.identification.regressor`) and a physically consistent fit of the parameters
-(:mod:`~prs3opt.identification.fit`, :mod:`~prs3opt.identification.identify`); the optimal
+(:mod:`~prs3opt.identification.fit`, :mod:`~prs3opt.identification.workflow`); the optimal
 excitation (:mod:`~prs3opt.identification.excitation`) designs the motion to log; the virtual
 lab (:mod:`~prs3opt.identification.synthetic`) makes logs from a perturbed MuJoCo prototype.
 
@@ -13,59 +13,65 @@ Examples
 >>> from prs3opt.identification import read_log, identify, identification_files, write_files
 >>> ident = identify(read_log("log.csv"), load_robot("paper"))  # doctest: +SKIP
 >>> write_files(identification_files(ident), "out/identified")  # doctest: +SKIP
+
+The names below are imported from their modules on first use (PEP 562), so that reading
+:mod:`prs3opt.identification.options` (the command line does) stays cheap.
 """
 
-from prs3opt.identification.excitation import (
-    Excitation,
-    ExcitationDesign,
-    FourierMotion,
-    condition_number,
-    design_excitation,
-    multisine,
-    plan_excitation,
-    structural_base,
-)
-from prs3opt.identification.fit import Fit, FitError, fit_parameters
-from prs3opt.identification.identify import Identification, identify, prediction_error
-from prs3opt.identification.log import (
-    LOG_COLUMNS,
-    Log,
-    LogError,
-    check_log,
-    log_csv_text,
-    log_parquet_bytes,
-    read_log,
-)
-from prs3opt.identification.outputs import (
-    excitation_files,
-    identification_files,
-    robot_yaml,
-    write_files,
-)
-from prs3opt.identification.parameters import (
-    NAMES,
-    PARAMETERS,
-    Parameter,
-    config_with_parameters,
-    parameter_scales,
-    parameter_vector,
-    physical_constraints,
-)
-from prs3opt.identification.regressor import (
-    BaseParameters,
-    Regressor,
-    base_parameters,
-    regressor,
-)
-from prs3opt.identification.states import CutoffChoice, States, choose_cutoff, estimate_states
-from prs3opt.identification.synthetic import (
-    LabRun,
-    compare_on_motion,
-    parameter_differences,
-    perturbed_robot,
-    prototype_mjcf,
-    run_experiment,
-)
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+#: Public name -> module of prs3opt.identification that defines it.
+_EXPORTS = {
+    "BaseParameters": "regressor",
+    "CutoffChoice": "states",
+    "Excitation": "excitation",
+    "ExcitationDesign": "excitation",
+    "Fit": "fit",
+    "FitError": "fit",
+    "FourierMotion": "excitation",
+    "Identification": "workflow",
+    "LOG_COLUMNS": "log",
+    "LabRun": "synthetic",
+    "Log": "log",
+    "LogError": "log",
+    "NAMES": "parameters",
+    "PARAMETERS": "parameters",
+    "Parameter": "parameters",
+    "Regressor": "regressor",
+    "States": "states",
+    "base_parameters": "regressor",
+    "check_log": "log",
+    "choose_cutoff": "states",
+    "compare_on_motion": "synthetic",
+    "condition_number": "excitation",
+    "config_with_parameters": "parameters",
+    "design_excitation": "excitation",
+    "estimate_states": "states",
+    "excitation_files": "outputs",
+    "fit_parameters": "fit",
+    "identification_files": "outputs",
+    "identify": "workflow",
+    "log_csv_text": "log",
+    "log_parquet_bytes": "log",
+    "multisine": "excitation",
+    "parameter_differences": "synthetic",
+    "parameter_scales": "parameters",
+    "parameter_vector": "parameters",
+    "perturbed_robot": "synthetic",
+    "physical_constraints": "parameters",
+    "plan_excitation": "excitation",
+    "prediction_error": "workflow",
+    "prototype_mjcf": "synthetic",
+    "read_log": "log",
+    "thrust_regressor": "regressor",
+    "robot_yaml": "outputs",
+    "run_experiment": "synthetic",
+    "structural_base": "excitation",
+    "write_files": "outputs",
+}
 
 __all__ = [
     "LOG_COLUMNS",
@@ -109,9 +115,21 @@ __all__ = [
     "prediction_error",
     "prototype_mjcf",
     "read_log",
-    "regressor",
+    "thrust_regressor",
     "robot_yaml",
     "run_experiment",
     "structural_base",
     "write_files",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

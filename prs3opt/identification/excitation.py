@@ -35,8 +35,15 @@ import numpy as np
 from prs3opt.condition import ConditionScale, aux_guess, condition_rows
 from prs3opt.drive import friction_force
 from prs3opt.exceptions import InfeasiblePlan
+from prs3opt.identification.options import (
+    DEFAULT_DURATION,
+    DEFAULT_HARMONICS,
+    DEFAULT_MAX_ITER,
+    DEFAULT_PERIOD,
+    MAX_DURATION,
+)
 from prs3opt.identification.parameters import NAMES, parameter_scales
-from prs3opt.identification.regressor import BaseParameters, base_parameters, regressor
+from prs3opt.identification.regressor import BaseParameters, base_parameters, thrust_regressor
 from prs3opt.robot import Robot
 
 __all__ = [
@@ -50,10 +57,6 @@ __all__ = [
     "multisine",
     "ExcitationDesign",
     "design_excitation",
-    "DEFAULT_PERIOD",
-    "DEFAULT_HARMONICS",
-    "DEFAULT_DURATION",
-    "MAX_DURATION",
     "Excitation",
     "plan_excitation",
 ]
@@ -162,7 +165,7 @@ def structural_base(robot: Robot, *, samples: int = 300, seed: int = 0) -> BaseP
     q = rng.uniform([-0.02, -0.3, -0.3], [0.02, 0.3, 0.3], (samples, 3))
     dq = rng.normal(0.0, 0.5, (samples, 3))
     ddq = rng.normal(0.0, 3.0, (samples, 3))
-    Y = regressor(robot).evaluate(q, dq, ddq)
+    Y = thrust_regressor(robot).evaluate(q, dq, ddq)
     return base_parameters(Y.reshape(-1, len(NAMES)), parameter_scales(robot.config))
 
 
@@ -175,7 +178,7 @@ def condition_number(robot: Robot, q: np.ndarray, dq: np.ndarray, ddq: np.ndarra
     W_base = Y[:, :, base] diag(s_base) stacked over the samples (N, 3) of q, dq, ddq.
     """
     base = base or structural_base(robot)
-    Y = regressor(robot).evaluate(q, dq, ddq).reshape(-1, len(NAMES))
+    Y = thrust_regressor(robot).evaluate(q, dq, ddq).reshape(-1, len(NAMES))
     w = Y[:, list(base.independent)] * parameter_scales(robot.config)[list(base.independent)]
     s = np.linalg.svd(w, compute_uv=False)
     return float(s[0] / s[-1]) if s[-1] > 0 else math.inf
@@ -281,7 +284,7 @@ def _information(robot: Robot, base: BaseParameters, norms: np.ndarray) -> ca.Fu
     shifts log det by a constant only, so the optimum is that of the nominal scaling; it
     keeps the Cholesky factorisation of the objective well conditioned.
     """
-    f = regressor(robot).function
+    f = thrust_regressor(robot).function
     q, dq, ddq = (ca.SX.sym(n, 3) for n in ("q", "dq", "ddq"))
     ind = list(base.independent)
     s = ca.DM(parameter_scales(robot.config)[ind] / norms)
@@ -294,7 +297,8 @@ def _column_norms(robot: Robot, base: BaseParameters, motion: FourierMotion,
     """RMS of each scaled base column along a motion (per sample)."""
     q, dq, ddq, _ = motion.sample(t)
     ind = list(base.independent)
-    Y = regressor(robot).evaluate(q, dq, ddq)[:, :, ind] * parameter_scales(robot.config)[ind]
+    Y = thrust_regressor(robot).evaluate(q, dq, ddq)[:, :, ind]
+    Y = Y * parameter_scales(robot.config)[ind]
     return np.sqrt(np.mean(np.sum(Y**2, axis=1), axis=0)) + 1e-300
 
 
@@ -415,15 +419,6 @@ def design_excitation(robot: Robot, *, period: float, harmonics: int,
                    + 2.0 * np.sum(np.log(norms)))
     return ExcitationDesign(motion, start, logdet, status, iters, time.perf_counter() - started)
 
-
-#: Default period of the excitation, s.
-DEFAULT_PERIOD = 7.5
-#: Default number of harmonics.
-DEFAULT_HARMONICS = 6
-#: Default duration (the log's length), s.
-DEFAULT_DURATION = 30.0
-#: Longest excitation, s.
-MAX_DURATION = 60.0
 #: OCP intervals of the track plan per period of the highest harmonic.
 INTERVALS_PER_CYCLE = 8
 
@@ -496,7 +491,8 @@ def _duration_check(duration: float, period: float, harmonics: int) -> int:
 
 def plan_excitation(robot: Robot, *, duration: float = DEFAULT_DURATION,
                     period: float = DEFAULT_PERIOD, harmonics: int = DEFAULT_HARMONICS,
-                    max_iter: int = 150, samples: int = DESIGN_SAMPLES) -> Excitation:
+                    max_iter: int = DEFAULT_MAX_ITER, samples: int = DESIGN_SAMPLES
+                    ) -> Excitation:
     """Design the excitation, plan it through the pipeline and compare its conditioning.
 
     Parameters

@@ -11,7 +11,8 @@ so that phi = 1 is the nominal robot), the fit:
    excite it well enough to beat its nominal value): it keeps its nominal value too;
 3. checks **physical consistency** of the whole parameter vector (every mass, inertia and the
    reflected inertia positive, the platform's principal inertias satisfying the triangle
-   inequalities, both frictions non-negative: :func:`~prs3opt.identification.parameters.physical_constraints`).
+   inequalities, both frictions non-negative:
+   :func:`~prs3opt.identification.parameters.physical_constraints`).
    When the least-squares solution breaks one of these, the same least squares is solved
    under them as a convex QP by IPOPT (through CasADi).
 
@@ -27,13 +28,12 @@ import casadi as ca
 import numpy as np
 
 from prs3opt.identification.log import LogError
+from prs3opt.identification.options import MAX_RELATIVE_ERROR
 from prs3opt.identification.parameters import NAMES, PARAMETERS, physical_constraints
 from prs3opt.identification.regressor import BaseParameters, base_parameters
 
-__all__ = ["MAX_RELATIVE_ERROR", "Fit", "fit_parameters", "FitError"]
+__all__ = ["Fit", "fit_parameters", "FitError"]
 
-#: Default largest relative standard error (of the parameter's scale) of an identified parameter.
-MAX_RELATIVE_ERROR = 0.1
 
 _CONSTRAINT_NAMES = tuple(f"{p.name} >= floor" for p in PARAMETERS) + (
     "Jx + Jy >= Jz", "Jy + Jz >= Jx", "Jz + Jx >= Jy")
@@ -71,6 +71,8 @@ class Fit:
         The physical constraints active at the solution.
     reasons : dict of str to str
         Why each parameter kept its nominal value.
+    max_relative_error : float
+        The threshold of relative standard error the fit applied.
     """
 
     theta: np.ndarray
@@ -84,6 +86,7 @@ class Fit:
     constrained: bool
     active: tuple[str, ...] = ()
     reasons: dict[str, str] = field(default_factory=dict)
+    max_relative_error: float = MAX_RELATIVE_ERROR
 
     @property
     def unexcited(self) -> tuple[str, ...]:
@@ -192,4 +195,5 @@ def fit_parameters(Y: np.ndarray, u: np.ndarray, nominal: np.ndarray, scales: np
     se[free] = rel * scales[free]
     active = tuple(_CONSTRAINT_NAMES[i] for i in np.flatnonzero(c @ est < lo + 1e-7))
     return Fit(est * scales, nominal.copy(), scales.copy(), identified, se, base,
-               float(np.sqrt(np.mean(res**2))), int(y.size), constrained, active, reasons)
+               float(np.sqrt(np.mean(res**2))), int(y.size), constrained, active, reasons,
+               float(max_relative_error))

@@ -16,7 +16,7 @@ import yaml
 from prs3opt.config import RobotConfig
 from prs3opt.exceptions import Prs3Error
 from prs3opt.identification.excitation import Excitation
-from prs3opt.identification.identify import Identification
+from prs3opt.identification.workflow import Identification
 from prs3opt.io import atomic_path, json_text, write_text
 
 __all__ = ["robot_yaml", "identification_files", "excitation_files", "write_files"]

@@ -21,9 +21,16 @@ from prs3opt.identification.parameters import PARAMETERS  # noqa: E402
 
 if TYPE_CHECKING:
     from prs3opt.identification.excitation import Excitation
-    from prs3opt.identification.identify import Identification
+    from prs3opt.identification.workflow import Identification
 
 __all__ = ["plot_thrust_fit", "plot_residuals", "plot_parameters", "plot_excitation"]
+
+#: Most points drawn per line (longer series are drawn every k-th sample).
+MAX_POINTS = 4000
+
+
+def _every(n: int) -> slice:
+    return slice(None, None, max(1, -(-n // MAX_POINTS)))
 
 
 def _panels(ax: Axes | Sequence[Axes] | None, n: int, size: tuple[float, float]
@@ -38,13 +45,15 @@ def _panels(ax: Axes | Sequence[Axes] | None, n: int, size: tuple[float, float]
 
 def plot_thrust_fit(ident: Identification, ax: Sequence[Axes] | None = None) -> Figure:
     """Measured thrust against the identified and the nominal robot's prediction (N), per
-    slider, over time (s); the held-out part is shaded."""
+    slider, over time (s); the held-out part is shaded (at most :data:`MAX_POINTS` points a
+    line)."""
     fig, axes = _panels(ax, 3, (8, 6.5))
     t = ident.states.t
+    k = _every(t.size)
     for j, a in enumerate(axes):
-        a.plot(t, ident.measured[:, j], color="0.6", lw=0.6, label="measured")
-        a.plot(t, ident.nominal_predicted[:, j], color="C1", lw=1, label="nominal model")
-        a.plot(t, ident.predicted[:, j], color="C0", lw=1, label="identified model")
+        a.plot(t[k], ident.measured[k, j], color="0.6", lw=0.6, label="measured")
+        a.plot(t[k], ident.nominal_predicted[k, j], color="C1", lw=1, label="nominal model")
+        a.plot(t[k], ident.predicted[k, j], color="C0", lw=1, label="identified model")
         if ident.test.size:
             a.axvspan(t[ident.test[0]], t[-1], color="C2", alpha=0.08, lw=0)
         a.set_ylabel(f"u{j + 1} [N]")
@@ -64,8 +73,9 @@ def plot_residuals(ident: Identification, ax: Sequence[Axes] | None = None) -> F
         fig = axes[0].figure
     res = ident.measured - ident.predicted
     t = ident.states.t
+    k = _every(t.size)
     for j in range(3):
-        axes[0].plot(t, res[:, j], lw=0.5, color=f"C{j}", label=f"slider {j + 1}")
+        axes[0].plot(t[k], res[k, j], lw=0.5, color=f"C{j}", label=f"slider {j + 1}")
     if ident.test.size:
         axes[0].axvspan(t[ident.test[0]], t[-1], color="C2", alpha=0.08, lw=0)
     axes[0].set_xlabel("t [s]")

@@ -33,7 +33,7 @@ from prs3opt.robot import Robot
 
 __all__ = [
     "Regressor",
-    "regressor",
+    "thrust_regressor",
     "BaseParameters",
     "base_parameters",
     "RANK_TOLERANCE",
@@ -80,10 +80,10 @@ class Regressor:
     --------
     >>> import numpy as np
     >>> from prs3opt import load_robot
-    >>> from prs3opt.identification import regressor, parameter_vector
+    >>> from prs3opt.identification import thrust_regressor, parameter_vector
     >>> robot = load_robot("paper")
     >>> q = np.zeros((1, 3))
-    >>> u = regressor(robot).evaluate(q, q, q) @ parameter_vector(robot.config)
+    >>> u = thrust_regressor(robot).evaluate(q, q, q) @ parameter_vector(robot.config)
     >>> round(float(u[0, 0]), 2)
     26.31
     """
@@ -111,7 +111,7 @@ class Regressor:
         return out.reshape(3, n, len(PARAMETERS)).transpose(1, 0, 2)
 
 
-def regressor(robot: Robot) -> Regressor:
+def thrust_regressor(robot: Robot) -> Regressor:
     """The thrust regressor of a robot (its symbolic Function is cached per geometry)."""
     return Regressor(robot)
 

@@ -1,7 +1,8 @@
 """The platform's motion from the encoder heights: forward kinematics and zero-phase derivatives.
 
 The poses q = (z, alpha, beta) come from the logged slider heights by the robot's forward
-kinematics (Newton, seeded from the previous sample, :meth:`~prs3opt.robot.Robot.forward_kinematics`).
+kinematics (Newton, seeded from the previous sample,
+:meth:`~prs3opt.robot.Robot.forward_kinematics`).
 Their derivatives come from a zero-phase low-pass filter (a Butterworth filter of order
 :data:`FILTER_ORDER` run forwards and backwards, ``scipy.signal.sosfiltfilt``) followed by
 central differences (``numpy.gradient``) of the filtered poses.

@@ -217,9 +217,10 @@ def compare_on_motion(truth: RobotConfig, candidates: dict[str, RobotConfig], t:
     """How well robots predict the prototype's forces and thrusts along a motion.
 
     The reference is independent of the analytic model: the mechanism forces F are the
-    prototype's rigid inverse dynamics in MuJoCo (:meth:`prs3opt.prototype.Prototype.inverse_dynamics`)
-    and the thrust adds the true drive terms, u = F + m_r ddH + b dH + F_c s(dH), with the
-    prototype's slider motion. Each candidate's F and u are its model's
+    prototype's rigid inverse dynamics in MuJoCo
+    (:meth:`prs3opt.prototype.Prototype.inverse_dynamics`) and the thrust adds the true drive
+    terms, u = F + m_r ddH + b dH + F_c s(dH), with the prototype's slider motion. Each
+    candidate's F and u are its model's
     (:meth:`prs3opt.robot.Robot.inverse_dynamics`, :meth:`prs3opt.robot.Robot.drive_thrust`).
 
     Returns
@@ -229,7 +230,7 @@ def compare_on_motion(truth: RobotConfig, candidates: dict[str, RobotConfig], t:
         (relative to the RMS of the reference).
     """
     from prs3opt.drive import drive_thrust
-    from prs3opt.identification.identify import prediction_error
+    from prs3opt.identification.workflow import prediction_error
     from prs3opt.robot import load_robot
 
     ref = Prototype(truth).inverse_dynamics(t, q, dq, ddq)

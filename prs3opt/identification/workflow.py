@@ -17,22 +17,21 @@ from typing import Any
 import numpy as np
 
 from prs3opt.config import RobotConfig
-from prs3opt.identification.fit import MAX_RELATIVE_ERROR, Fit, fit_parameters
+from prs3opt.identification.fit import Fit, fit_parameters
 from prs3opt.identification.log import Log, LogError, check_log
+from prs3opt.identification.options import DEFAULT_HOLDOUT, MAX_RELATIVE_ERROR
 from prs3opt.identification.parameters import (
     PARAMETERS,
     config_with_parameters,
     parameter_scales,
     parameter_vector,
 )
-from prs3opt.identification.regressor import regressor
+from prs3opt.identification.regressor import thrust_regressor
 from prs3opt.identification.states import States, estimate_states
 from prs3opt.robot import Robot
 
-__all__ = ["DEFAULT_HOLDOUT", "Identification", "identify", "prediction_error"]
+__all__ = ["Identification", "identify", "prediction_error"]
 
-#: Default fraction of the log (its end) held out of the fit to test the prediction.
-DEFAULT_HOLDOUT = 0.2
 
 
 def prediction_error(predicted: np.ndarray, measured: np.ndarray) -> dict[str, float]:
@@ -137,7 +136,7 @@ class Identification:
                                                  " constraint)" if f.constrained
                                                  else "least squares (already consistent)"),
                     "active_constraints": list(f.active),
-                    "max_relative_standard_error": MAX_RELATIVE_ERROR},
+                    "max_relative_standard_error": f.max_relative_error},
             "prediction": self.errors(),
             "wall_time_s": self.wall_time,
         }
@@ -180,7 +179,7 @@ def identify(log: Log, robot: Robot, *, holdout: float = DEFAULT_HOLDOUT,
         raise LogError(f"--holdout {holdout:g}: allowed 0 <= holdout < 0.9")
     check_log(log, robot.config)
     states = estimate_states(log, robot, cutoff=cutoff)
-    Y = regressor(robot).evaluate(states.q, states.dq, states.ddq)
+    Y = thrust_regressor(robot).evaluate(states.q, states.dq, states.ddq)
     measured = log.u[states.index]
     m = states.t.size
     split = m - int(round(holdout * m))
