@@ -1,0 +1,96 @@
+"""The excitation: Fourier motion, D-optimal design, its plan through the pipeline."""
+
+import json
+
+import numpy as np
+import pytest
+
+from prs3opt import load_robot
+from prs3opt.cli import main
+from prs3opt.identification import (
+    FourierMotion,
+    condition_number,
+    design_excitation,
+    excitation_files,
+    multisine,
+    plan_excitation,
+    structural_base,
+    write_files,
+)
+from prs3opt.identification.excitation import limit_margin
+from prs3opt.plan import CSV_COLUMNS
+from prs3opt.reference import ExpressionReference
+from prs3opt.smoothing import SETPOINT_HEADER
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("paper")
+
+
+def test_fourier_motion_derivatives_and_rest_at_home(robot):
+    ms = multisine(robot, 4.0, 3)
+    t = np.linspace(0.0, 8.0, 8001)
+    q, dq, ddq, dddq = ms.sample(t)
+    for lower, upper in ((q, dq), (dq, ddq), (ddq, dddq)):  # central differences
+        fd = (lower[2:] - lower[:-2]) / (t[2] - t[0])
+        assert np.abs(fd - upper[1:-1]).max() <= 1e-4 * np.abs(upper).max()
+    for x in (q, dq, ddq):  # at rest at home at every period's start
+        np.testing.assert_allclose(x[[0, 4000, 8000]], 0.0, atol=1e-12)
+    ref = ExpressionReference(4.0, *ms.expressions())
+    rq = ref.evaluate(t[:4001])[0]
+    np.testing.assert_allclose(rq, q[:4001], rtol=0, atol=1e-12)
+    frac, _ = limit_margin(robot, ms)
+    assert frac == pytest.approx(0.9, abs=1e-6)  # scaled to the margin
+
+
+def test_design_is_better_conditioned_than_the_multisine(robot):
+    design = design_excitation(robot, period=4.0, harmonics=3, samples=60, max_iter=25)
+    t = np.linspace(0.0, 4.0, 400, endpoint=False)
+    base = structural_base(robot)
+    kappa = condition_number(robot, *design.motion.sample(t)[:3], base)
+    start = condition_number(robot, *design.start.sample(t)[:3], base)
+    ms = condition_number(robot, *multisine(robot, 4.0, 3).sample(t)[:3], base)
+    assert kappa < 0.5 * min(start, ms)
+    frac, which = limit_margin(robot, design.motion)
+    assert frac <= 0.95, which  # within every limit, with the design's head-room
+
+
+def test_excitation_is_planned_verified_and_written(robot, tmp_path):
+    exc = plan_excitation(robot, duration=8.0, period=4.0, harmonics=3, max_iter=25,
+                          samples=60)
+    assert exc.condition < exc.multisine_condition
+    rp = exc.plan
+    assert rp.plan.duration == pytest.approx(8.0)
+    assert rp.plan.mode == "track"
+    files = excitation_files(exc, figures=False)
+    written = write_files(files, tmp_path / "exc")
+    assert set(written) == {"plan.csv", "setpoints.csv", "report.json"}
+    plan_head = (tmp_path / "exc" / "plan.csv").read_text().splitlines()[0]
+    assert plan_head == ",".join(CSV_COLUMNS)
+    sp_head = (tmp_path / "exc" / "setpoints.csv").read_text().splitlines()[0].split(",")
+    assert sp_head[: len(SETPOINT_HEADER)] == list(SETPOINT_HEADER)
+    rep = json.loads((tmp_path / "exc" / "report.json").read_text())
+    assert rep["excitation"]["condition_number"] == pytest.approx(exc.condition)
+    assert rep["excitation"]["repetitions"] == 2
+    # every limit of the dense check holds (within its stated tolerance)
+    assert all(m["margin"] is None or m["margin"] >= -m["tolerance"]
+               for m in rep["margins"].values())
+
+
+def test_excitation_options_are_checked(tmp_path, capsys):
+    out = tmp_path / "x"
+    assert main(["excitation", "--robot", "paper", "--out", str(out), "--duration", "90"]) == 2
+    assert "duration <= 60 s" in capsys.readouterr().err
+    assert main(["excitation", "--robot", "paper", "--out", str(out), "--duration", "10",
+                 "--period", "4"]) == 2
+    assert "whole number of periods" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_fourier_round_trip():
+    a = np.arange(6.0).reshape(3, 2)
+    m = FourierMotion(3.0, a, -a)
+    back = FourierMotion.from_coefficients(3.0, m.coefficients())
+    np.testing.assert_array_equal(back.a, m.a)
+    np.testing.assert_array_equal(back.b, m.b)
