@@ -25,6 +25,7 @@ bench: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python benchmarks/bench_dynamics.py
 	MPLBACKEND=Agg $(BIN)/python benchmarks/bench_ocp.py
 	MPLBACKEND=Agg $(BIN)/python benchmarks/bench_time_optimal.py
+	MPLBACKEND=Agg $(BIN)/python benchmarks/bench_identify.py
 
 clean:
 	rm -rf $(VENV) out

@@ -25,14 +25,19 @@ import numpy as np
 
 from prs3opt import Motion, load_robot
 from prs3opt.identification import (
+    NAMES,
     compare_on_motion,
+    fit_parameters,
     identify,
     log_csv_text,
     parameter_differences,
+    parameter_scales,
+    parameter_vector,
     perturbed_robot,
     plan_excitation,
     read_log,
     run_experiment,
+    thrust_regressor,
 )
 from prs3opt.servo import design_servo, plant_model
 from prs3opt.smoothing import smooth_setpoints
@@ -70,6 +75,7 @@ def main() -> None:
     ms_sp = multisine_setpoints(robot, exc)
     unseen = unseen_motion()
     rows = []
+    spreads: dict[str, list] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for seed in SEEDS:
             truth = perturbed_robot(robot.config, seed=seed)
@@ -91,6 +97,11 @@ def main() -> None:
                 cmp = compare_on_motion(truth, {"identified": ident.robot,
                                                 "nominal": robot.config}, *unseen)
                 held = ident.errors()["held_out"]
+                st = ident.states
+                free = fit_parameters(thrust_regressor(robot).evaluate(st.q, st.dq, st.ddq),
+                                      ident.measured, parameter_vector(robot.config),
+                                      parameter_scales(robot.config), max_relative_error=1e9)
+                spreads.setdefault(label, []).append(free.relative_errors())
                 rows.append((seed, label, min(spread), max(spread), t_sim, t_cli,
                              ident.wall_time, len(ident.fit.unexcited),
                              held["identified"]["relative_rms"],
@@ -104,6 +115,11 @@ def main() -> None:
         print(f"{r[0]:4d} {r[1]:10s} {100 * r[2]:4.1f}-{100 * r[3]:4.1f} {r[4]:7.2f} {r[5]:6.2f}"
               f" {r[6]:10.2f} {r[7]:5d} {100 * r[8]:9.2f}  {100 * r[9]:9.3f} {100 * r[10]:6.3f}"
               f"             {100 * r[11]:6.2f} {100 * r[12]:6.2f}")
+    print("\nrelative standard errors with every base parameter fitted (median of the seeds):")
+    print("parameter            designed  multi-sine")
+    med = {k: np.median(np.array(v), axis=0) for k, v in spreads.items()}
+    for j, name in enumerate(NAMES):
+        print(f"{name:20s} {med['designed'][j]:9.4f} {med['multi-sine'][j]:11.4f}")
 
 
 if __name__ == "__main__":

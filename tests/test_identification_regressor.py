@@ -132,3 +132,31 @@ def test_structural_dependency_holds_on_unseen_states(robot):
     other = theta + 2e-4 * null * base.scales
     y = thrust_regressor(robot).evaluate(q, dq, ddq)
     np.testing.assert_allclose(y @ other, y @ theta, rtol=1e-11, atol=1e-10)
+
+
+@pytest.mark.parametrize("geometry", [None, {"platform_radius": 0.12, "base_radius": 0.22,
+                                             "link_length": 0.2}])
+def test_link_inertia_regroups_as_the_links_equivalent_point_masses(robot, geometry):
+    """A link moving in its plane is dynamically equal to masses 2 J_L / L^2 at both ends and
+    -4 J_L / L^2 at its centroid; the end at N_i rides on the platform at radius r. So J_L
+    is not identifiable, and the base parameters are m_N + 6 J_L / L^2, m_L - 4 J_L / L^2,
+    m_h + 2 J_L / L^2, Jx + 3 r^2 J_L / L^2, Jy + 3 r^2 J_L / L^2, Jz + 6 r^2 J_L / L^2."""
+    cfg = robot.config
+    if geometry is not None:
+        data = cfg.model_dump()
+        data["geometry"] = geometry
+        data["limits"] = {**data["limits"], "stroke_min": 0.05}
+        cfg = type(cfg).model_validate(data)
+    other = load_robot(cfg)
+    g = cfg.geometry
+    base = structural_base(other)
+    assert [NAMES[i] for i in base.dependent] == ["link_inertia"]
+    coef = {NAMES[k]: row[3] for row, k in zip(base.coefficients(), base.independent,
+                                                  strict=True)}
+    L2, r2 = g.link_length**2, g.platform_radius**2
+    expected = {"platform_mass": 6 / L2, "link_mass": -4 / L2, "slider_mass": 2 / L2,
+                "platform_inertia_x": 3 * r2 / L2, "platform_inertia_y": 3 * r2 / L2,
+                "platform_inertia_z": 6 * r2 / L2, "reflected_inertia": 0.0,
+                "viscous_friction": 0.0, "coulomb_friction": 0.0}
+    for name, value in expected.items():
+        assert coef[name] == pytest.approx(value, rel=1e-8, abs=1e-9), name

@@ -468,6 +468,8 @@ class Excitation:
             "not_identifiable": [NAMES[i] for i in self.base.dependent],
             "condition_number": self.condition,
             "multisine_condition_number": self.multisine_condition,
+            "multisine_binding_limit": limit_margin(self.plan.plan.problem.robot,
+                                                    self.multisine)[1],
             "multisine": self.multisine.to_dict(),
             "margin": MARGIN,
         }
