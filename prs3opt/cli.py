@@ -270,9 +270,12 @@ def cmd_batch(args: argparse.Namespace) -> int:
 def cmd_identify(args: argparse.Namespace) -> int:
     """Identify the robot's masses, inertias and drive data from a log (t,H1..H3,u1..u3):
     robot.yaml, report.json and figures."""
+    import time
+
     from prs3opt.identification import identification_files, identify, read_log, write_files
     from prs3opt.robot import load_robot
 
+    started = time.perf_counter()
     log = read_log(args.log)
     ident = identify(log, load_robot(args.robot), holdout=args.holdout, cutoff=args.cutoff,
                      max_relative_error=args.max_relative_error)
@@ -287,7 +290,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
               f" {e['identified']['rms_N']:.3g} N RMS ({100 * e['identified']['relative_rms']:.2f}"
               f" %), nominal {e['nominal']['rms_N']:.3g} N RMS"
               f" ({100 * e['nominal']['relative_rms']:.2f} %)")
-    print(f"wrote {len(written)} files into {_out(args)} in {ident.wall_time:.2f} s")
+    print(f"wrote {len(written)} files into {_out(args)}; identification {ident.wall_time:.2f} s,"
+          f" {time.perf_counter() - started:.2f} s with reading and writing")
     return 0
 
 

@@ -476,7 +476,7 @@ class Excitation:
         return rep
 
 
-def _duration_check(duration: float, period: float, harmonics: int) -> int:
+def _check_options(duration: float, period: float, harmonics: int, max_iter: int) -> int:
     from prs3opt.exceptions import ConfigError
 
     if not 0 < period <= duration <= MAX_DURATION:
@@ -488,6 +488,8 @@ def _duration_check(duration: float, period: float, harmonics: int) -> int:
                           f" of periods of {period:g} s")
     if not 1 <= harmonics <= 20:
         raise ConfigError(f"excitation options: --harmonics {harmonics}: allowed 1 to 20")
+    if not 1 <= max_iter <= 100_000:
+        raise ConfigError(f"excitation options: --max-iter {max_iter}: allowed 1 to 100000")
     return int(round(reps))
 
 
@@ -522,7 +524,7 @@ def plan_excitation(robot: Robot, *, duration: float = DEFAULT_DURATION,
     from prs3opt.exercise import PlanningExercise
     from prs3opt.pipeline import prepare
 
-    reps = _duration_check(duration, period, harmonics)
+    reps = _check_options(duration, period, harmonics, max_iter)
     design = design_excitation(robot, period=period, harmonics=harmonics, samples=samples,
                                max_iter=max_iter)
     z, alpha, beta = design.motion.expressions()
