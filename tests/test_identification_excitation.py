@@ -94,3 +94,15 @@ def test_fourier_round_trip():
     back = FourierMotion.from_coefficients(3.0, m.coefficients())
     np.testing.assert_array_equal(back.a, m.a)
     np.testing.assert_array_equal(back.b, m.b)
+
+
+def test_excitation_command_writes_a_verified_plan(tmp_path, capsys):
+    out = tmp_path / "exc"
+    assert main(["excitation", "--robot", "paper", "--out", str(out), "--duration", "4",
+                 "--period", "4", "--harmonics", "2", "--max-iter", "10"]) == 0
+    for name in ("plan.csv", "setpoints.csv", "report.json", "excitation.png", "angles.png"):
+        assert (out / name).is_file()
+    text = capsys.readouterr().out
+    assert "condition number of the base regressor" in text
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["mode"] == "track" and rep["excitation"]["motion"]["harmonics"] == 2

@@ -4,6 +4,7 @@ The excitation here is a hand-written 6 s multi-axis motion (the optimal one is 
 tests/test_identification_excitation.py and run at full length in benchmarks/).
 """
 
+import json
 import math
 import xml.etree.ElementTree as ET
 
@@ -113,6 +114,11 @@ def test_identified_robot_file_loads_plans_and_validates(robot, truth, identifie
     for name in ("robot.yaml", "report.json", "thrust.png", "residuals.png",
                  "parameters.png"):
         assert (out / name).is_file()
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["filter"]["method"] == "spectrum" and 2.0 < rep["filter"]["cutoff_hz"] < 200.0
+    assert "link_inertia" in rep["not_excited"]
+    assert rep["base_parameters"]["rank"] == 9
+    assert rep["prediction"]["held_out"]["samples"] > 0
     ident_robot = load_robot(out / "robot.yaml")
     assert ident_robot.config.name == "paper-identified"
     ex = PlanningExercise.model_validate({
