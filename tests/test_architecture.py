@@ -49,7 +49,7 @@ LAYERS = (
                     "prs3opt.config_errors", "prs3opt.expressions", "prs3opt.io",
                     "prs3opt.units", "prs3opt.config", "prs3opt.reference",
                     "prs3opt.exercise", "prs3opt.session_config")),
-    ("model", ("prs3opt.model", "prs3opt.motion", "prs3opt.verify")),
+    ("model", ("prs3opt.model", "prs3opt.drive", "prs3opt.motion", "prs3opt.verify")),
     ("planning", ("prs3opt.ocp", "prs3opt.reachability", "prs3opt.stream", "prs3opt.oracles",
                   "prs3opt.simulation",
                   "prs3opt.workspace", "prs3opt.experiment")),
@@ -59,6 +59,7 @@ LAYERS = (
     ("pipeline", ("prs3opt.pipeline",)),
     ("therapy", ("prs3opt.session", "prs3opt.programme")),
     ("writer", ("prs3opt.outputs",)),
+    ("identification", ("prs3opt.identification",)),
     ("batch", ("prs3opt.batch",)),
     ("commands", ("prs3opt.cli", "prs3opt.cli_options", "prs3opt")),
 )

@@ -99,7 +99,7 @@ class Setpoints:
     F : numpy.ndarray, shape (N, 3)
         Feedforward actuator forces on the sliders (inverse dynamics with the load), N.
     thrust : numpy.ndarray, shape (N, 3)
-        Feedforward drive thrust F + m_r ddH + b dH, N.
+        Feedforward drive thrust F + m_r ddH + b dH + F_c s(dH), N.
     q, dq, ddq : numpy.ndarray, shape (N, 3)
         Platform pose (z, alpha, beta) from forward kinematics and its derivatives.
     deviation : Deviation
