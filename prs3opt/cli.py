@@ -379,10 +379,11 @@ def cmd_excitation(args: argparse.Namespace) -> int:
     from prs3opt.identification import excitation_files, plan_excitation, write_files
     from prs3opt.model.robot import load_robot
 
-    duration = option(args.duration, Annotated[Number, Field(gt=0, le=60)], "--duration")
-    period = option(args.period, Annotated[Number, Field(gt=0, le=60)], "--period")
-    harmonics = option(args.harmonics, Annotated[Count, Field(ge=1, le=50)], "--harmonics")
-    max_iter = option(args.max_iter, Annotated[Count, Field(ge=1, le=100_000)], "--max-iter")
+    # finite numbers here; their ranges are the design's (plan_excitation names them)
+    duration = option(args.duration, Number, "--duration")
+    period = option(args.period, Number, "--period")
+    harmonics = option(args.harmonics, Count, "--harmonics")
+    max_iter = option(args.max_iter, Count, "--max-iter")
     exc = plan_excitation(load_robot(args.robot), duration=duration, period=period,
                           harmonics=harmonics, max_iter=max_iter)
     written = write_files(excitation_files(exc), _out(args), command="excitation")
