@@ -288,6 +288,11 @@ def validate_model(model: type[BaseModel], data: Any, *, file: str, prefix: str 
     ConfigError
         :func:`format_validation_error`'s line.
     """
+    field = model.model_fields.get("source")
+    if field is not None and field.exclude and isinstance(data, Mapping) and "source" in data:
+        # the loader records where a model came from; a file cannot say it came from elsewhere
+        raise ConfigError(f"{file}: {prefix}source: unknown key (got {data['source']!r});"
+                          " prs3opt records the file a model was read from itself")
     try:
         return model.model_validate(data, context={"file": file, "prefix": prefix})
     except ValidationError as exc:

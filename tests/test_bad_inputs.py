@@ -474,6 +474,11 @@ case("no-command", args(), "required")
 case("unknown-command", args("optimise", PLAN_EX), "invalid choice")
 case("mjcf-patient-missing", args("export-mjcf", "paper", "--out", "{out}/m.xml", "--patient",
                                   "nobody"), "not found")
+# a file cannot say it was read from elsewhere: the loader records its source
+case("source-exercise", plan(ex(source="elsewhere.yaml")), "source: unknown key")
+case("source-patient", patient_plan({**PATIENT, "source": "x"}), "source: unknown key")
+case("source-robot", robot_ws({**ROBOT, "source": "x"}), "source: unknown key")
+case("source-session", session(se(source="x")), "source: unknown key")
 # the writer branch refuses an --out that is a file or lies under one, before any work
 case("out-is-a-file", lambda t: ["plan", PLAN_EX, "--out", _file(t, "f.txt", "x")])
 case("out-under-a-file", lambda t: ["plan", PLAN_EX, "--out", _file(t, "f.txt", "x") + "/o"])
