@@ -11,37 +11,53 @@ allowed (:func:`format_validation_error`).
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import (
     AfterValidator,
-    BaseModel,
     BeforeValidator,
-    ConfigDict,
     Field,
-    Strict,
     ValidationInfo,
     field_validator,
     model_validator,
 )
-from pydantic_core import PydanticCustomError
 
 from prs3opt.budgets import (
     CONTROL_RATE_HZ,
-    MAX_DURATION_S,
-    MAX_NAME_LENGTH,
     MAX_SAMPLES,
-    MAX_TEXT_LENGTH,
     SENSOR_RATE_HZ,
 )
 from prs3opt.config_errors import format_validation_error, validate_model
+from prs3opt.config_types import (
+    ANKLE_REACH_MAX,
+    MISALIGNMENT_MAX,
+    AnkleCoordinate,
+    ConfigModel,
+    Count,
+    Duration,
+    Expr,
+    Finite,
+    Flag,
+    Misalignment,
+    Name,
+    NonNegative,
+    Number,
+    Positive,
+    Ref,
+    Text,
+    TimeSpan,
+    Vec3,
+    as_number,
+    budget,
+    length_at_most,
+    where,
+)
 from prs3opt.exceptions import ConfigError
 from prs3opt.expressions import check_expression
-from prs3opt.safe_yaml import MAX_PATH_BYTES, check_path, load_yaml_file
-from prs3opt.units import ANGLE_MAX, ROM_MIN, to_si
+from prs3opt.safe_yaml import check_path, load_yaml_file
+from prs3opt.units import ANGLE_MAX, DEG, ROM_MIN, to_si
 
 __all__ = [
     "CONFIG_DIR",
@@ -74,6 +90,12 @@ __all__ = [
     "Payload",
     "Wrench",
     "Ankle",
+    "TalocruralAxis",
+    "SubtalarAxis",
+    "AnatomicalAxes",
+    "PatientLimits",
+    "ANKLE_REACH_MAX",
+    "MISALIGNMENT_MAX",
     "RangeOfMotion",
     "PatientConfig",
     "PoseExpressions",
@@ -88,101 +110,6 @@ __all__ = [
 
 #: The configs shipped with prs3opt (the repository's ``configs/`` folder).
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
-
-
-def _kind(v: Any) -> str:
-    return {bool: "a boolean", str: "a text"}.get(type(v), type(v).__name__)
-
-
-def _number(v: Any) -> Any:
-    if isinstance(v, bool) or not isinstance(v, numbers.Real):
-        raise PydanticCustomError("number_type", "Input should be a number, not {kind}",
-                                  {"kind": _kind(v)})
-    return float(v)
-
-
-def _integer(v: Any) -> Any:
-    if isinstance(v, bool) or not isinstance(v, numbers.Real):
-        raise PydanticCustomError("int_type", "Input should be a whole number, not {kind}",
-                                  {"kind": _kind(v)})
-    if isinstance(v, numbers.Integral):
-        return int(v)
-    if not (math.isfinite(v) and float(v).is_integer()):
-        raise PydanticCustomError("int_from_float", "Input should be a whole number")
-    return int(v)
-
-
-def _within_duration_budget(v: float) -> float:
-    if v > MAX_DURATION_S:
-        raise PydanticCustomError(
-            "budget", f"{v:g} s is over the duration budget of {MAX_DURATION_S:g} s (2 h)")
-    return v
-
-
-def budget(name: str, lo: float, hi: float, unit: str = "") -> AfterValidator:
-    """A validator that refuses a value outside [lo, hi], naming the budget
-    (:mod:`prs3opt.budgets`): ``3 is outside the intervals budget of 10 .. 4000``."""
-    u = f" {unit}" if unit else ""
-
-    def check(v: float) -> float:
-        if not lo <= v <= hi:
-            raise PydanticCustomError(
-                "budget", f"{v:g}{u} is outside the {name} budget of {lo:g} .. {hi:g}{u}")
-        return v
-
-    return AfterValidator(check)
-
-
-#: A finite number (a boolean or a text is not one).
-Number = Annotated[float, BeforeValidator(_number), Field(allow_inf_nan=False)]
-Finite = Number
-Positive = Annotated[Number, Field(gt=0)]
-NonNegative = Annotated[Number, Field(ge=0)]
-#: A whole number (2.0 is accepted as 2; 2.5, a boolean or a text is refused).
-Count = Annotated[int, BeforeValidator(_integer)]
-#: true or false only (not 1, not "yes").
-Flag = Annotated[bool, Strict()]
-#: A name: one line, at most MAX_NAME_LENGTH characters.
-Name = Annotated[str, Strict(), Field(min_length=1, max_length=MAX_NAME_LENGTH,
-                                      pattern=r"^[^\n\r\x00]*$")]
-#: A file or a name under configs/ (robot:, patient:, session:, exercise:).
-Ref = Annotated[str, Strict(), Field(min_length=1, max_length=MAX_PATH_BYTES)]
-#: Free text, at most MAX_TEXT_LENGTH characters.
-Text = Annotated[str, Strict(), Field(max_length=MAX_TEXT_LENGTH)]
-#: A duration, s: positive, within the duration budget.
-Duration = Annotated[Positive, AfterValidator(_within_duration_budget)]
-#: A time span that may be zero (a rest, a hold, a fade), s, within the duration budget.
-TimeSpan = Annotated[NonNegative, AfterValidator(_within_duration_budget)]
-Vec3 = tuple[Finite, Finite, Finite]
-
-
-def _expression_value(v: Any) -> Any:
-    if isinstance(v, bool) or not isinstance(v, str | numbers.Real):
-        raise PydanticCustomError("expression_type",
-                                  "Input should be a number or an expression text, not {kind}",
-                                  {"kind": _kind(v)})
-    if isinstance(v, str):
-        return v
-    if not math.isfinite(v):
-        raise PydanticCustomError("finite_number", "Input should be a finite number")
-    return float(v)
-
-
-#: A number or an expression of ``t`` (checked by :func:`prs3opt.expressions.check_expression`).
-Expr = Annotated[str | float, BeforeValidator(_expression_value)]
-
-
-class ConfigModel(BaseModel):
-    """Base of every config model: frozen, unknown keys refused."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False, allow_inf_nan=False)
-
-
-def where(info: ValidationInfo, field: str) -> str:
-    """``file: key.path`` of a field being validated (for error messages)."""
-    ctx = info.context or {}
-    prefix = ctx.get("prefix", "")
-    return f"{ctx.get('file', '<config>')}: {prefix}{field}"
 
 
 class Geometry(ConfigModel):
@@ -240,8 +167,8 @@ def _force_shape(v: Any) -> Any:
     if isinstance(v, list | tuple):
         if len(v) != 3:
             raise ValueError(f"must be a number or a list of three numbers (got {len(v)} items)")
-        return tuple(_number(x) for x in v)
-    return _number(v)
+        return tuple(as_number(x) for x in v)
+    return as_number(v)
 
 
 ForceBound = Annotated[
@@ -275,6 +202,10 @@ class Limits(ConfigModel):
     condition_max: Annotated[Number, Field(gt=1)] | None = None
     """Largest condition number (2-norm) of the Jacobian dH/dq, in SI units (m/m for z,
     m/rad for the angles)."""
+    ankle_misalignment_max: Misalignment | None = None
+    """Largest distance of the patient's ankle centre from its place (the home ankle centre
+    shifted by the reference's height offset), m: the patient's limit (a patient file's or an
+    exercise's ``limits:``), never the robot file's (:mod:`prs3opt.model.ankle`)."""
 
     @model_validator(mode="after")
     def _ordered(self) -> Limits:
@@ -359,6 +290,16 @@ class RobotConfig(ConfigModel):
     limits: Limits
     drive: Drive = Drive()
     source: str = Field(default="<memory>", exclude=True)
+
+    @model_validator(mode="after")
+    def _hardware_only(self, info: ValidationInfo) -> RobotConfig:
+        if self.limits.ankle_misalignment_max is not None:
+            raise ConfigError(
+                f"{where(info, 'limits.ankle_misalignment_max')}: the ankle's misalignment is"
+                " the patient's limit, not the robot's: give it in the patient file's or an"
+                " exercise's limits: (got"
+                f" {self.limits.ankle_misalignment_max:g} m)")
+        return self
 
     @model_validator(mode="after")
     def _home_in_stroke(self, info: ValidationInfo) -> RobotConfig:
@@ -461,15 +402,100 @@ class Wrench(ConfigModel):
                                       " over the whole motion")
 
 
-class Ankle(ConfigModel):
-    """The patient's ankle joint: where it is and its passive mechanics."""
+def _axis_angle(lo_deg: float, hi_deg: float) -> Any:
+    """The bounds of an axis angle, rad: [lo, hi] deg (files: ``_deg`` or ``_rad``)."""
+    return Field(ge=lo_deg * DEG, le=hi_deg * DEG)
 
-    height: NonNegative = 0.08
-    """Height of the ankle joint centre above the platform centre O2 (platform frame), m."""
+
+class TalocruralAxis(ConfigModel):
+    """The talocrural (ankle) joint's axis, for the right foot (mirrored for the left).
+
+    Its direction from the lateral to the medial malleolus is (tan d, 1, tan i) in the
+    platform frame (x toes, y medial, z up), with i the inclination (medial end up, in the
+    frontal plane's projection) and d the deviation (medial end forward, in the transverse
+    plane's projection). A positive rotation about it is plantarflexion. Defaults: Inman's
+    means (The Joints of the Ankle, 1976): the axis makes 82.7 deg with the tibia's midline
+    in the frontal plane (i = 7.3 deg) and 84 deg with the foot's long axis in the
+    transverse plane (d = 6 deg); docs/ankle.md gives the sources and the spread.
+    """
+
+    inclination: Annotated[Number, _axis_angle(-30.0, 30.0)] = 7.3 * DEG
+    """Inclination of the axis above the horizontal, medial end up, rad (default 7.3 deg)."""
+    deviation: Annotated[Number, _axis_angle(-45.0, 45.0)] = 6.0 * DEG
+    """Deviation from the medio-lateral line, medial end forward, rad (default 6 deg)."""
+
+
+class SubtalarAxis(ConfigModel):
+    """The subtalar joint's axis, for the right foot (mirrored for the left).
+
+    Its direction from the heel forward is (1, tan d, tan i) in the platform frame (x toes,
+    y medial, z up), with i the inclination (anterior end up, in the sagittal plane's
+    projection) and d the deviation (anterior end medial, in the transverse plane's
+    projection). A positive rotation about it is inversion (with the adduction and
+    plantarflexion the axis's obliquity couples to it). Defaults: Inman's means (1976):
+    42 deg above the horizontal and 23 deg medial to the foot's long axis (Manter 1941:
+    42 deg and 16 deg); docs/ankle.md gives the sources and the spread.
+    """
+
+    inclination: Annotated[Number, _axis_angle(10.0, 80.0)] = 42.0 * DEG
+    """Inclination above the horizontal, anterior end up, rad (default 42 deg)."""
+    deviation: Annotated[Number, _axis_angle(-60.0, 60.0)] = 23.0 * DEG
+    """Deviation from the foot's long axis, anterior end medial, rad (default 23 deg)."""
+
+
+class AnatomicalAxes(ConfigModel):
+    """The foot's two anatomical axes (:mod:`prs3opt.model.ankle` maps exercises in
+    anatomical angles about them to platform poses). ``axes: {}`` takes the literature's
+    means for both."""
+
+    talocrural: TalocruralAxis = TalocruralAxis()
+    """Dorsi/plantarflexion."""
+    subtalar: SubtalarAxis = SubtalarAxis()
+    """Inversion/eversion."""
+
+
+class Ankle(ConfigModel):
+    """The patient's ankle joint: where it is, its axes and its passive mechanics."""
+
+    height: Annotated[NonNegative, length_at_most(ANKLE_REACH_MAX, "an ankle height")] = 0.08
+    """Height of the ankle joint centre above the platform centre O2 (platform frame), m: the
+    shorthand of ``centre: [0, 0, height]``."""
+    centre: tuple[AnkleCoordinate, AnkleCoordinate, AnkleCoordinate] | None = None
+    """The ankle joint centre in the platform frame (x toes, y to the right foot's medial
+    side, z up), m; default ``[0, 0, height]``."""
+    axes: AnatomicalAxes | None = None
+    """The talocrural and subtalar axes (None: exercises in anatomical angles use the
+    literature's means, and sessions move in platform angles)."""
     stiffness: tuple[NonNegative, NonNegative] = (0.0, 0.0)
     """Passive stiffness about the platform's x and y axes (alpha, beta), N m/rad."""
     damping: tuple[NonNegative, NonNegative] = (0.0, 0.0)
     """Passive damping about the platform's x and y axes (alpha, beta), N m s/rad."""
+
+    @model_validator(mode="after")
+    def _one_position(self, info: ValidationInfo) -> Ankle:
+        if self.centre is not None and "height" in self.model_fields_set:
+            raise ConfigError(f"{where(info, 'ankle.centre')}: give ankle.centre or ankle.height"
+                              f" (the shorthand of [0, 0, height]), not both (got centre"
+                              f" {list(self.centre)} m and height {self.height:g} m)")
+        if self.centre is not None and self.centre[2] < 0:
+            raise ConfigError(f"{where(info, 'ankle.centre')}: the ankle centre lies above the"
+                              f" foot plate: its z is at least 0 m (got {self.centre[2]:g} m)")
+        return self
+
+    @property
+    def position(self) -> tuple[float, float, float]:
+        """The ankle joint centre in the platform frame, m: ``centre``, or (0, 0, height)."""
+        if self.centre is not None:
+            return tuple(float(v) for v in self.centre)  # type: ignore[return-value]
+        return (0.0, 0.0, float(self.height))
+
+
+class PatientLimits(ConfigModel):
+    """The patient's own limits (a patient file's ``limits:``); where an exercise, a session
+    or the command line gives one too, the stricter holds."""
+
+    ankle_misalignment_max: Misalignment | None = None
+    """Largest distance of the ankle centre from its place during a plan, m."""
 
 
 def _fraction(v: float) -> float:
@@ -517,6 +543,7 @@ class PatientConfig(ConfigModel):
     wrench: Wrench | None = None
     ankle: Ankle = Ankle()
     range_of_motion: RangeOfMotion = RangeOfMotion()
+    limits: PatientLimits = PatientLimits()
     source: str = Field(default="<memory>", exclude=True)
 
     def angle_bounds(self) -> tuple[tuple[float, float], tuple[float, float]]:

@@ -109,6 +109,7 @@ __all__ = [
     "check_tightens",
     "strictest",
     "combine_overrides",
+    "with_patient_limits",
     "load_exercise",
 ]
 
@@ -407,6 +408,14 @@ class PlanningExercise(_Model):
     """The therapist's largest platform angular speed |omega|, rad/s (None: robot's only)."""
     limits: LimitOverrides = LimitOverrides()
     """Overrides of the robot's limits (they may only tighten them)."""
+    pivot: Literal["platform", "ankle"] = "platform"
+    """Centre of the rotations: the platform centre (the reference's z is the platform's
+    height), or the patient's ankle centre (the reference's z is the offset of the ankle
+    centre's height, and the platform's height keeps it there; :mod:`prs3opt.model.ankle`)."""
+    angles: Literal["platform", "anatomical"] = "platform"
+    """The reference's angles: the platform's (alpha, beta), or anatomical angles (inversion
+    about the subtalar axis, plantarflexion about the talocrural axis, rad; either foot),
+    mapped to the reachable platform pose nearest to the foot's orientation."""
     ocp: OcpOptions = OcpOptions()
     verify: VerifyOptions = VerifyOptions()
     source: str = Field(default="<memory>", exclude=True)
@@ -489,15 +498,25 @@ class PlanningExercise(_Model):
         return merged
 
     def check_patient(self, patient: PatientConfig | None) -> None:
-        """Check the patient's load against this exercise before anything is computed: a
+        """Check the patient against this exercise before anything is computed: ``pivot:
+        ankle``, anatomical angles and an ankle misalignment limit need a patient, and a
         wrench expression must be finite over the whole motion (the reference's duration,
         stretched by ``ocp.max_stretch`` outside track mode), on a 1 kHz grid.
 
         Raises
         ------
         ConfigError
-            Naming the wrench component and the first time where it is not finite.
+            Naming the key that needs a patient, or the wrench component and the first time
+            where it is not finite.
         """
+        if patient is None:
+            needs = [f"{k}: {getattr(self, k)}" for k in ("pivot", "angles")
+                     if getattr(self, k) != "platform"]
+            if self.limits.ankle_misalignment_max is not None:
+                needs.append("limits.ankle_misalignment_max")
+            if needs:
+                raise ConfigError(f"{self.source}: {needs[0]}: needs a patient (the ankle's"
+                                  " centre and axes are in the patient file); add patient:")
         if patient is None or patient.wrench is None:
             return
         span = self.duration() * (1.0 if self.mode == "track" else self.ocp.max_stretch)
@@ -595,6 +614,18 @@ def combine_overrides(*layers: Mapping[str, Any]) -> dict[str, Any]:
         for key, value in layer.items():
             out[key] = strictest(key, out[key], value) if key in out else value
     return out
+
+
+def with_patient_limits(limits: Limits, patient: PatientConfig | None) -> Limits:
+    """The limits in force with the patient file's own (``limits:`` of the patient): where
+    both give one, the stricter holds."""
+    if patient is None:
+        return limits
+    own = {k: v for k, v in patient.limits.model_dump().items() if v is not None}
+    if not own:
+        return limits
+    return limits.model_copy(update={k: strictest(k, getattr(limits, k), v)
+                                     for k, v in own.items()})
 
 
 def _show(value: Any, unit: str, factor: float = 1.0) -> str:

@@ -137,9 +137,13 @@ LIMITS: Mapping[str, LimitSpec] = _table(
               "the patient's working range in dorsiflexion (toes up)", source="patient"),
     LimitSpec("range_of_motion_beta_max", "beta", "rad", "upper",
               "the patient's working range in plantarflexion (toes down)", source="patient"),
+    LimitSpec("ankle_misalignment_max", "|A - (c + z_off e_z)|", "m", "upper",
+              "the distance the patient's ankle centre moves from its place", source="patient",
+              scale=0.01),
 )
 
-#: The keys a robot file's ``limits:`` may set, in the file's order.
+#: The keys a robot file's ``limits:`` may set, in the file's order (the patient's limits that
+#: :class:`~prs3opt.config.Limits` also carries, ``ankle_misalignment_max``, are not among them).
 ROBOT_LIMIT_KEYS: tuple[str, ...] = tuple(k for k, s in LIMITS.items() if s.source == "robot")
 
 

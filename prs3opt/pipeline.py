@@ -20,6 +20,7 @@ import numpy as np
 
 from prs3opt.exceptions import Prs3Error, SetpointError
 from prs3opt.interrupts import checkpoint
+from prs3opt.model.ankle import AnkleTrack
 from prs3opt.plan import Plan, plan_exercise
 from prs3opt.stream import (
     SafeStopEnvelope,
@@ -28,8 +29,8 @@ from prs3opt.stream import (
     smooth_setpoints,
 )
 
-__all__ = ["DROPPED_LIMIT_HEADROOM", "RobotPlan", "prepare", "setpoints_for", "stream_for",
-           "stream_limits"]
+__all__ = ["DROPPED_LIMIT_HEADROOM", "RobotPlan", "ankle_track", "prepare", "setpoints_for",
+           "stream_for", "stream_limits"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,7 +90,7 @@ def stream_for(problem: Any, dense: Any) -> tuple[Setpoints, SafeStopEnvelope]:
     try:
         sp = smooth_setpoints(problem.robot, dense.t, dense.H, dense.dH, dense.ddH,
                               load=problem.load, limits=limits, seed=dense.q[0],
-                              angle_bounds=problem.rom)
+                              angle_bounds=problem.rom, ankle=ankle_track(problem, dense))
         stop = safe_stop_envelope(sp, limits=limits)
     except Prs3Error as exc:
         if type(exc) is not Prs3Error:
@@ -97,6 +98,14 @@ def stream_for(problem: Any, dense: Any) -> tuple[Setpoints, SafeStopEnvelope]:
         reason = str(exc).strip().rstrip(":") or "Ruckig failed"
         raise SetpointError(f"the setpoint stream could not be made: {reason}") from exc
     return sp, stop
+
+
+def ankle_track(problem: Any, dense: Any) -> AnkleTrack | None:
+    """The patient's ankle centre and its target along a verified plan, for the stream's
+    re-check (None without a patient)."""
+    if problem.ankle is None or getattr(dense, "ankle_offset", None) is None:
+        return None
+    return AnkleTrack(np.asarray(problem.ankle.centre, dtype=float), dense.t, dense.ankle_offset)
 
 
 def setpoints_for(plan: Plan) -> tuple[Setpoints, SafeStopEnvelope]:

@@ -26,19 +26,27 @@ from prs3opt.exercise import (
     combine_overrides,
     load_exercise,
     validate_overrides,
+    with_patient_limits,
 )
+from prs3opt.model.ankle import ankle_report, ankle_target, platform_reference
 from prs3opt.model.load import Load
 from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, OcpSolution, check_feasibility, solve_ocp
 from prs3opt.verify import Verification, verify
 
-__all__ = ["Plan", "CSV_COLUMNS", "dense_csv", "plan_exercise", "build_problem"]
+__all__ = ["Plan", "CSV_COLUMNS", "ANKLE_COLUMNS", "dense_csv", "plan_exercise",
+           "build_problem", "exercise_reference"]
 
 #: The columns of plan.csv, in order (the first 25 are fixed by the issue).
 CSV_COLUMNS = (
     "t,z,alpha,beta,dz,dalpha,dbeta,ddz,ddalpha,ddbeta,x,y,gamma,H1,H2,H3,dH1,dH2,dH3,"
     "ddH1,ddH2,ddH3,F1,F2,F3,dddH1,dddH2,dddH3,omega,z_ref,alpha_ref,beta_ref,progress"
 ).split(",")
+
+
+#: The columns plan.csv gains with a patient: the ankle centre's position in G, m (equal to
+#: the patient's ``ankle.centre`` at the home pose).
+ANKLE_COLUMNS = ("ankle_x", "ankle_y", "ankle_z")
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,6 +127,7 @@ class Plan:
             "margins": {k: m.to_dict() for k, m in self.verification.margins.items()},
             "tracking_deviation": self.deviation(),
             "limits": self.problem.limits.model_dump(),
+            **ankle_report(self.problem, d),
         }
 
     def csv_text(self) -> str:
@@ -131,9 +140,13 @@ def dense_csv(d: Any) -> str:
     cols = [d.t[:, None], d.q, d.dq, d.ddq, d.x[:, None], d.y[:, None], d.gamma[:, None],
             d.H, d.dH, d.ddH, d.F, d.dddH, np.linalg.norm(d.omega, axis=1)[:, None],
             d.q_ref, d.progress[:, None]]
+    header = list(CSV_COLUMNS)
+    if getattr(d, "ankle", None) is not None:  # the patient's ankle centre, m, in G
+        cols.append(d.ankle)
+        header += ANKLE_COLUMNS
     table = np.hstack(cols)
     buf = io.StringIO()
-    np.savetxt(buf, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="",
+    np.savetxt(buf, table, delimiter=",", header=",".join(header), comments="",
                fmt="%.10g")
     return buf.getvalue()
 
@@ -189,15 +202,33 @@ def build_problem(exercise: PlanningExercise, *, mode: str | None = None,
     patient = load_patient_config(ppath) if ppath is not None else None
     ex.check_patient(patient)
     mode = mode or ex.mode
-    reference = ex.build_reference()
-    lim = ex.limits_for(robot.limits, robot_file=robot.config.source)
+    reference = exercise_reference(ex, patient)
+    lim = with_patient_limits(ex.limits_for(robot.limits, robot_file=robot.config.source),
+                              patient)
     pjson = patient.model_dump_json() if patient is not None else "none"
     return OcpProblem(
         robot=robot, reference=reference, mode=mode, limits=lim,
         rom=patient.angle_bounds() if patient is not None else None,
         load=Load.from_patient(patient),
         options=ex.ocp, key=_structure_key(ex, robot, pjson, mode),
+        ankle=ankle_target(patient, ex.pivot),
     ), ex
+
+
+def exercise_reference(ex: PlanningExercise, patient: Any) -> Any:
+    """The whole reference of an exercise as platform poses: its ``pivot:`` and ``angles:``
+    applied with the patient's ankle (:func:`prs3opt.model.ankle.platform_reference`).
+
+    Raises
+    ------
+    ConfigError
+        Where an anatomical pose has no nearest platform pose to round-off.
+    """
+    try:
+        return platform_reference(ex.build_reference(), pivot=ex.pivot, angles=ex.angles,
+                                  patient=patient)
+    except ValueError as exc:
+        raise ConfigError(f"{ex.source}: reference: {exc}") from None
 
 
 def plan_exercise(source: str | Path | PlanningExercise, *, mode: str | None = None,

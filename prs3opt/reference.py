@@ -116,6 +116,17 @@ class Reference(ABC):
             "q_ref", [t], [q, dq, ddq, dddq], ["t"], ["q", "dq", "ddq", "dddq"], {"cse": True}
         )
 
+    def height_offset_expression(self, t: ca.SX) -> ca.SX:
+        """z_off(t), m: the offset of the patient's ankle centre's height that the reference
+        asks for (the ankle's target is its home position raised by it). For a reference of
+        platform poses, its z; a reference about the ankle
+        (:class:`prs3opt.model.ankle.PlatformReference`) gives its own."""
+        return self.expression(t)[0]
+
+    def height_offset(self, t: np.ndarray) -> np.ndarray:
+        """z_off at times ``t`` (s), (N,), m (see :meth:`height_offset_expression`)."""
+        return self.evaluate(t)[0][:, 0]
+
     def segments(self) -> tuple[Segment, ...]:
         """The reference's smooth pieces in its local time, in order.
 

@@ -79,6 +79,7 @@ QUANTITIES: dict[str, str] = {
     "dorsiflexion": "angle", "plantarflexion": "angle", "inversion": "angle",
     "eversion": "angle", "range_step": "angle", "limit_margin": "angle",
     "link_angle_max": "angle", "spherical_cone": "angle",
+    "inclination": "angle", "deviation": "angle",  # a patient's ankle.axes
     "speed": "angular_speed", "speed_limit": "angular_speed", "speed_step": "angular_speed",
     "speed_max": "angular_speed", "platform_speed": "angular_speed",
     "warmup": "fraction", "start": "fraction",

@@ -13,6 +13,7 @@ relative back-off of 1e-4 at nodes and interval midpoints, so a correct plan pas
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -32,6 +33,7 @@ __all__ = [
     "Verification",
     "dense_grid",
     "sample_dense",
+    "with_ankle",
     "verify",
 ]
 
@@ -108,6 +110,12 @@ class DenseTrajectory:
     condition: np.ndarray
     q_ref: np.ndarray
     progress: np.ndarray
+    #: The patient's ankle centre in G, (N, 3), m (None without a patient;
+    #: :func:`with_ankle`).
+    ankle: np.ndarray | None = None
+    #: The reference's height offset z_off at the reached progress, (N,), m: the ankle
+    #: centre belongs at its home position raised by it.
+    ankle_offset: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -151,6 +159,29 @@ def sample_dense(problem: OcpProblem, trajectory, rate: float = 1000.0) -> Dense
     cond = robot.condition_number(jac.reshape(-1, 3, 3))
     return DenseTrajectory(t, q, dq, ddq, dddq, x[:, 0], y[:, 0], gamma[:, 0], h, dh, ddh, dddh,
                            omega, force, theta, cone, root, cond, q_ref, progress)
+
+
+def with_ankle(problem: OcpProblem, d: DenseTrajectory) -> DenseTrajectory:
+    """The dense samples with the patient's ankle centre A = p + R c (NumPy, from the sampled
+    pose and parasitic motion, :func:`prs3opt.model.ankle.ankle_positions`) and the
+    reference's height offset at the reached progress; unchanged without an ankle."""
+    if problem.ankle is None:
+        return d
+    from prs3opt.model.ankle import ankle_positions
+
+    ankle = ankle_positions(d.x, d.y, d.q, d.gamma, problem.ankle.centre)
+    offset = np.asarray(problem.reference.height_offset(d.progress), dtype=float).reshape(-1)
+    return dataclasses.replace(d, ankle=ankle, ankle_offset=offset)
+
+
+def _ankle_margins(d: DenseTrajectory, problem: OcpProblem) -> list[Margin]:
+    bound = problem.limits.ankle_misalignment_max
+    if problem.ankle is None or bound is None or d.ankle is None:
+        return []
+    from prs3opt.model.ankle import misalignment_parts
+
+    total = misalignment_parts(d.ankle, problem.ankle.targets(d.ankle_offset))[0]
+    return [_margin("ankle_misalignment_max", total, bound, True, "m", d.t)]
 
 
 def _margin(name: str, values: np.ndarray, bound: np.ndarray | float, upper: bool, unit: str,
@@ -264,10 +295,11 @@ def verify(problem: OcpProblem, trajectory, rate: float = 1000.0, *,
         When a limit is passed by more than its tolerance; the message names every
         violated limit with its value, bound, time and excess.
     """
-    d = sample_dense(problem, trajectory, rate)
+    d = with_ankle(problem, sample_dense(problem, trajectory, rate))
     lim = problem.limits
     margins = (_force_margins(d, lim) + _rate_margins(d, lim) + _workspace_margins(d, lim)
-               + _rom_margins(d, problem.rom) + _rest_margins(d))
+               + _rom_margins(d, problem.rom) + _ankle_margins(d, problem)
+               + _rest_margins(d))
     result = Verification(d, {m.name: m for m in margins})
     bad = result.violations
     if bad and raise_on_violation:

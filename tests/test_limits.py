@@ -19,7 +19,8 @@ from prs3opt.limits import (
 
 
 def test_every_robot_limit_key_is_defined_once():
-    assert set(ROBOT_LIMIT_KEYS) == set(Limits.model_fields)
+    patient = {k for k, s in LIMITS.items() if s.source == "patient"}
+    assert set(ROBOT_LIMIT_KEYS) == set(Limits.model_fields) - patient
     assert len(set(LIMITS)) == len(LIMITS)
 
 

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from prs3opt.exceptions import InfeasiblePlan
+from prs3opt.ocp.ankle import check_ankle
 from prs3opt.ocp.problem import load_function
 
 if TYPE_CHECKING:
@@ -71,6 +72,7 @@ def check_feasibility(problem: OcpProblem, rate: float = 1000.0) -> None:
     q = ref.evaluate(t)[0]
     _check_workspace(problem, t, q)
     _check_rom(problem, t, q)
+    check_ankle(problem, t, q)
     ends = slice(None) if problem.is_path_mode else [0, -1]
     _check_static_forces(problem, t[ends], q[ends])
 

@@ -29,6 +29,7 @@ from prs3opt.exercise import MODES, OcpOptions
 
 if TYPE_CHECKING:
     from prs3opt.config import Limits
+    from prs3opt.model.ankle import AnkleTarget
     from prs3opt.model.load import Load
     from prs3opt.model.robot import Robot
     from prs3opt.reference import Reference
@@ -61,6 +62,11 @@ class OcpProblem:
         Intervals, weights, solver options.
     key : str
         A text that identifies the problem's structure (for reusing a built solver).
+    ankle : AnkleTarget, optional
+        The patient's ankle centre and the exercise's pivot (None: no patient). With it the
+        plan's ankle centre is reported, checked against ``ankle_misalignment_max`` and, in
+        ``track`` with ``pivot: ankle``, tracked in the objective
+        (:mod:`prs3opt.ocp.ankle`).
     """
 
     robot: Robot
@@ -73,6 +79,7 @@ class OcpProblem:
     damping: tuple[float, float] = (0.0, 0.0)
     options: OcpOptions = field(default_factory=OcpOptions)
     key: str = ""
+    ankle: AnkleTarget | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -111,7 +118,12 @@ def time_invariant_load(problem: OcpProblem) -> bool:
 
 def hessian_mode(problem: OcpProblem) -> str:
     """The Hessian option in force (``auto`` is ``gauss-newton``: measured 5 to 25 times
-    faster than ``exact`` on the shipped exercises; durations agree within 2e-4)."""
+    faster than ``exact`` on the shipped exercises; durations agree within 2e-4; but
+    ``exact`` in ``track`` with an ankle misalignment limit, whose rows bind over whole
+    stretches and need their curvature: without it IPOPT does not converge)."""
     h = problem.options.hessian
-    return "gauss-newton" if h == "auto" else h
+    if h != "auto":
+        return h
+    ankle = problem.ankle is not None and problem.limits.ankle_misalignment_max is not None
+    return "exact" if ankle and problem.mode == "track" else "gauss-newton"
 

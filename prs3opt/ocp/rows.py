@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 
 from prs3opt.model.cache import cache_dir, find_compiler
-from prs3opt.ocp import condition
+from prs3opt.ocp import ankle, condition
 from prs3opt.ocp.problem import hessian_mode, load_function, time_invariant_load
 from prs3opt.ocp.trajectories import flow
 
@@ -102,6 +102,7 @@ _JOINT_BLOCKS = (
     RowBlock("link_angle_max", 3, False), RowBlock("spherical_cone", 3, False),
     RowBlock("root_argument", 3, False), RowBlock("range_of_motion", 2, False),
     RowBlock("condition_max", condition.ROWS, False, aux=1),
+    RowBlock(ankle.BLOCK, 1, False),
 )
 #: The path modes keep the reference's poses (checked before the solve): motion rows only.
 _PATH_BLOCKS = _JOINT_BLOCKS[:5]
@@ -152,6 +153,10 @@ def block_bounds(problem: OcpProblem, name: str) -> tuple[np.ndarray, np.ndarray
     if name == "condition_max":
         lo = -np.inf if lim.condition_max is None else 0.0
         return np.full(condition.ROWS, lo), np.full(condition.ROWS, np.inf)
+    if name == ankle.BLOCK:  # |A - T|^2 <= m^2, backed off like the rates (it binds over stretches)
+        m = lim.ankle_misalignment_max
+        bound = np.inf if m is None or problem.ankle is None else (m * shrink) ** 2
+        return np.array([-np.inf]), np.array([bound])
     raise KeyError(name)
 
 
@@ -183,6 +188,7 @@ def pointwise_joint(problem: OcpProblem, q: Any, dq: Any, ddq: Any, dddq: Any,
         kin = robot.function("kinematics")(q)
         rows.update(stroke=kin[3], link_angle_max=kin[4], spherical_cone=kin[6],
                     root_argument=kin[5], range_of_motion=q[1:3])
+        rows[ankle.BLOCK] = ankle.misalignment_rows(problem, q, t)
     return rows
 
 
@@ -310,9 +316,11 @@ def evaluators(problem: OcpProblem) -> dict[str, ca.Function]:
         return _EVALUATORS[key]
     funs = block_symbolic(problem)
     if hessian_mode(problem) != "exact" and not problem.is_path_mode:
-        compiled = _compiled(tuple(funs.values()))
+        # the ankle's rows depend on the reference (its height offset): not compiled
+        fixed = {k: f for k, f in funs.items() if k != ankle.BLOCK}
+        compiled = _compiled(tuple(fixed.values()))
         if compiled is not None:
-            funs = dict(zip(funs, compiled, strict=True))
+            funs = {**funs, **dict(zip(fixed, compiled, strict=True))}
     if problem.key:
         _EVALUATORS[key] = funs
         while len(_EVALUATORS) > CACHE_SIZE:
@@ -409,6 +417,8 @@ def block_points(problem: OcpProblem, block: RowBlock) -> tuple[str, ...]:
     at the interval quarters: there limits bind over whole stretches of the path, and
     between check points the rows bulge past them by the square of the spacing."""
     where = ("nodes", "mid") if block.motion else ("nodes",)
+    if block.name == ankle.BLOCK:  # binds over stretches of a track plan: denser points
+        where = ("nodes", "mid", "quarters")
     if block.motion and problem.mode == "time_optimal":
         where += ("quarters",)
     if block.name == "slider_jerk":

@@ -20,6 +20,7 @@ from prs3opt.verify import ABSOLUTE_TOLERANCE, RELATIVE_TOLERANCE
 
 if TYPE_CHECKING:
     from prs3opt.config import Limits
+    from prs3opt.model.ankle import AnkleTrack
     from prs3opt.model.load import Load
     from prs3opt.model.robot import Robot
 
@@ -150,7 +151,8 @@ def _platform_motion(robot: Robot, q: np.ndarray, dH: np.ndarray, ddH: np.ndarra
 def recheck_stream(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
                    ddH: np.ndarray, *, load: Load | None = None, limits: Limits | None = None,
                    seed: np.ndarray | None = None, check_thrust: bool = True,
-                   angle_bounds: AngleBounds | None = None) -> StreamCheck:
+                   angle_bounds: AngleBounds | None = None,
+                   ankle: AnkleTrack | None = None) -> StreamCheck:
     """Re-check a setpoint stream against every limit, sample by sample.
 
     Parameters
@@ -172,6 +174,10 @@ def recheck_stream(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
     angle_bounds : tuple, optional
         ((alpha_lo, alpha_hi), (beta_lo, beta_hi)), rad: the patient's range of motion
         (``PatientConfig.angle_bounds()``), checked on the forward-kinematics poses.
+    ankle : AnkleTrack, optional
+        The patient's ankle centre and its target along the plan: with a limit
+        ``ankle_misalignment_max``, the ankle centre p + R c of every forward-kinematics pose
+        is checked against it.
 
     Returns
     -------
@@ -210,6 +216,13 @@ def recheck_stream(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
                     q[:, col], hi_a, "rad")
             _record(margins, violations, f"range_of_motion_{name}_min", q[:, col] - lo_a, t,
                     q[:, col], lo_a, "rad")
+    if ankle is not None and lim.ankle_misalignment_max is not None:
+        from prs3opt.model.ankle import ankle_positions, misalignment_parts
+
+        total = misalignment_parts(ankle_positions(fk.x, fk.y, q, fk.gamma, ankle.centre),
+                                   ankle.targets(t))[0]
+        _record(margins, violations, "ankle_misalignment_max",
+                lim.ankle_misalignment_max - total, t, total, lim.ankle_misalignment_max, "m")
     dq, ddq, omega = _platform_motion(robot, q, dH, ddH)
     if lim.platform_speed is not None:
         speed = np.linalg.norm(omega, axis=1)

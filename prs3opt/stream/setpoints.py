@@ -183,7 +183,7 @@ def smooth_setpoints(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
                      ddH: np.ndarray, *, load: Load | None = None, limits: Limits | None = None,
                      rate: float | None = None, seed: np.ndarray | None = None,
                      check_thrust: bool = True, angle_bounds: AngleBounds | None = None,
-                     max_deviation: float | None = None) -> Setpoints:
+                     max_deviation: float | None = None, ankle: Any = None) -> Setpoints:
     """Setpoints at the control rate from a dense slider plan, smoothed and verified.
 
     Parameters
@@ -209,6 +209,9 @@ def smooth_setpoints(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
     max_deviation : float, optional
         Largest slider deviation from the plan accepted, m (default: none; the deviation is
         reported). A plan within the slider limits is reproduced to about 1e-8 m.
+    ankle : AnkleTrack, optional
+        The patient's ankle centre and its target along the plan
+        (:class:`~prs3opt.model.ankle.AnkleTrack`), for the ankle misalignment limit.
 
     Returns
     -------
@@ -244,7 +247,8 @@ def smooth_setpoints(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
     stream = ruckig_stream(t, *plan, slider_limits(lim), rate)
     ts, hs, dhs, ddhs = stream.t, stream.H, stream.dH, stream.ddH
     check = recheck_stream(robot, ts, hs, dhs, ddhs, load=load, limits=lim, seed=seed,
-                           check_thrust=check_thrust, angle_bounds=angle_bounds)
+                           check_thrust=check_thrust, angle_bounds=angle_bounds,
+                           ankle=ankle)
     violations = list(check.violations)
     dev = _deviation(robot, t, plan, ts, hs, check.q)
     if max_deviation is not None and dev.slider_max.max() > max_deviation:

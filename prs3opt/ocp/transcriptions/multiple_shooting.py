@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
+from prs3opt.ocp.ankle import tracking_deviation
 from prs3opt.ocp.rows import (
     all_blocks,
     aux_layout,
@@ -320,7 +321,11 @@ class MultipleShootingJerk(Transcription):
             scale = ca.DM(opt.tracking_scale)
             dev = (x - ref[0:3, :]) / ca.repmat(scale, 1, n_int + 1)
             wts = ca.DM(np.r_[0.5, np.ones(n_int - 1), 0.5] / n_int).T
-            track = ca.sum2(wts * ca.sum1(dev**2))
+            per_node = ca.sum1(dev**2)
+            ankle_dev = tracking_deviation(problem, x, ref[0:3, :])
+            if ankle_dev is not None:  # pivot: ankle: the ankle centre's deviation, not z's
+                per_node = per_node - dev[0, :] ** 2 + ankle_dev / scale[0] ** 2
+            track = ca.sum2(wts * per_node)
             jscale = scale / 0.5**3  # a deviation `scale` built up in 0.5 s
             djerk = (jerk - ref_jerk) / ca.repmat(jscale, 1, n_int)
             return track + opt.jerk_weight * ca.sumsqr(djerk) / n_int
