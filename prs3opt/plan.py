@@ -211,7 +211,7 @@ def build_problem(exercise: PlanningExercise, *, mode: str | None = None,
         rom=patient.angle_bounds() if patient is not None else None,
         load=Load.from_patient(patient),
         options=ex.ocp, key=_structure_key(ex, robot, pjson, mode),
-        ankle=ankle_target(patient, ex.pivot),
+        ankle=ankle_target(patient, ex.pivot, ex.angles == "anatomical"),
     ), ex
 
 

@@ -7,7 +7,8 @@ import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["plot_angles", "plot_forces", "plot_sliders", "plot_rom_path", "plan_figures"]
+__all__ = ["plot_angles", "plot_forces", "plot_sliders", "plot_rom_path", "plot_ankle",
+           "plan_figures"]
 
 matplotlib.rcParams.setdefault("figure.max_open_warning", 50)
 
@@ -108,7 +109,31 @@ def _workspace_outline(plan, ax) -> None:
     ax.plot([], [], color="C2", lw=1, label="robot workspace")
 
 
+def plot_ankle(plan, ax=None):
+    """How far the patient's ankle centre moves from its place (mm) over time (s): in all,
+    forward-backward and sideways (horizontal), and up-down (vertical), with the limit."""
+    from prs3opt.model.ankle import misalignment_parts
+
+    fig, ax = _axes(ax)
+    d, target = plan.dense, plan.problem.ankle
+    parts = misalignment_parts(d.ankle, target.targets(d.ankle_offset))
+    for v, label, style in zip(parts, ("in all", "forward-backward and sideways",
+                                       "up-down"), ("-", "--", ":"), strict=True):
+        ax.plot(d.t, 1e3 * v, ls=style, label=label)
+    bound = plan.problem.limits.ankle_misalignment_max
+    if bound is not None:
+        ax.axhline(1e3 * bound, color="C3", lw=1, label="limit")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("ankle centre from its place [mm]")
+    ax.set_title(f"the ankle centre's movement (pivot: {target.pivot})")
+    ax.legend(fontsize=7)
+    return fig
+
+
 def plan_figures(plan) -> dict:
-    """Every figure of a plan, by file stem."""
-    return {"angles": plot_angles(plan), "forces": plot_forces(plan),
+    """Every figure of a plan, by file stem (``ankle`` with a patient)."""
+    figs = {"angles": plot_angles(plan), "forces": plot_forces(plan),
             "sliders": plot_sliders(plan), "rom_path": plot_rom_path(plan)}
+    if getattr(plan.dense, "ankle", None) is not None and plan.problem.ankle is not None:
+        figs["ankle"] = plot_ankle(plan)
+    return figs

@@ -35,10 +35,13 @@ from prs3opt.units import DEG
 __all__ = [
     "CLOSE_TO_LIMIT",
     "BINDING",
+    "FOOT_RESIDUAL",
     "limit_description",
     "clinical_summary",
     "slider_summary",
     "plain_warnings",
+    "ankle_words",
+    "ankle_section",
     "figure_images",
     "render_html",
     "render_pdf",
@@ -55,6 +58,9 @@ BINDING = 0.01
 LAG_DEVIATION_MM = 0.05
 #: Slower than the reference by more than this fraction counts as slowed down.
 SLOWED = 0.02
+#: A foot orientation that differs from the prescribed (anatomical) one by more than this
+#: (deg) is reported.
+FOOT_RESIDUAL = 2.0
 
 _DIRECTIONS = ("dorsiflexion", "plantarflexion", "inversion", "eversion")
 _PLAIN = {
@@ -90,6 +96,7 @@ def limit_description(name: str, side: str = "right") -> str:
         "spherical_cone": "the ball-joint angle", "condition_max":
         "the distance from a singular (badly conditioned) pose",
         "rest_at_ends": "being at rest at the start and the end",
+        "ankle_misalignment_max": "the distance the ankle centre moves from its place",
     }.get(name, name.replace("_", " "))
 
 
@@ -215,6 +222,12 @@ def plain_warnings(report: dict[str, Any]) -> list[str]:
     if sp.get("lagging_cycles") and dev > LAG_DEVIATION_MM:
         out.append(f"The setpoint stream lags behind the plan in {sp['lagging_cycles']} control"
                    f" cycles (largest actuator deviation {dev:.2f} mm).")
+    foot = report.get("foot_orientation") or {}
+    if foot.get("max", 0.0) > FOOT_RESIDUAL * DEG:
+        out.append(f"The robot cannot turn the foot exactly as the exercise asks about the"
+                   f" ankle's axes (the foot plate cannot turn about the vertical): the foot's"
+                   f" orientation differs from the prescribed one by up to"
+                   f" {foot['max'] / DEG:.1f} deg, at {foot['time']:.1f} s.")
     dev = report.get("tracking_deviation") or {}
     if report.get("mode") == "track" and dev.get("max_abs"):
         worst = max(dev["max_abs"][1:])
@@ -241,7 +254,8 @@ class _PlotView:
         step = max(1, int(np.ceil(d.t.size / PLOT_SAMPLES)))
         idx = np.unique(np.r_[np.arange(0, d.t.size, step), d.t.size - 1])
         self.dense = dataclasses.replace(d, **{
-            f.name: getattr(d, f.name)[idx] for f in dataclasses.fields(d)})
+            f.name: getattr(d, f.name)[idx] for f in dataclasses.fields(d)
+            if getattr(d, f.name) is not None})
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._inner, name)
@@ -358,6 +372,7 @@ def render_html(report: dict[str, Any], images: dict[str, bytes]) -> str:
                      " range (the patient file's working fraction).</p>")
     parts.append(_table(["direction", "reached [deg]", "working limit [deg]",
                          "anatomical limit [deg]", "% of working limit"], rows, classes))
+    parts.extend(ankle_section(report))
 
     parts.append("<h2>Actuator forces</h2>")
     rows = [[s["slider"], _f(s["min_force"]), _f(s["max_force"]), _f(s.get("force_min")),
@@ -400,6 +415,50 @@ def render_html(report: dict[str, Any], images: dict[str, bytes]) -> str:
     return "\n".join(parts)
 
 
+def ankle_words(report: dict[str, Any]) -> list[str]:
+    """The ankle centre's movement and the foot's orientation in a clinician's words (mm,
+    deg), one sentence each; empty without a patient."""
+    a = report.get("ankle_misalignment")
+    if not a:
+        return []
+    cx, cy, cz = (1e3 * v for v in a["centre"])
+    ahead = f", {abs(cx):.0f} mm {'ahead of' if cx >= 0 else 'behind'} it" if cx else ""
+    out = [f"The robot turns the foot plate about its own centre; the patient's ankle centre,"
+           f" {cz:.0f} mm above it{ahead}, moves with it. During the plan it moves up to"
+           f" {1e3 * a['max']:.1f} mm from its place (at {a['time']:.1f} s; RMS"
+           f" {1e3 * a['rms']:.1f} mm): up to {1e3 * a['horizontal']['max']:.1f} mm forward,"
+           f" back or sideways, and {1e3 * a['vertical']['max']:.1f} mm up or down."]
+    if a["pivot"] == "ankle":
+        out.append("The foot plate rises and sinks with the tilt so that the ankle centre keeps"
+                   " its height (pivot about the ankle). The forward, backward and sideways"
+                   " drag remains: the robot cannot move the plate sideways.")
+    else:
+        out.append("The robot turns about the foot plate's centre (pivot: platform); turning"
+                   " about the ankle (pivot: ankle) would remove the up-and-down part.")
+    if a.get("limit") is not None:
+        out.append(f"The limit for this patient is {1e3 * a['limit']:.1f} mm.")
+    foot = report.get("foot_orientation")
+    if foot:
+        out.append(f"The exercise is prescribed about the ankle's anatomical axes; the robot"
+                   f" comes as close as it can, within {foot['max'] / DEG:.1f} deg of the"
+                   f" prescribed foot orientation (RMS {foot['rms'] / DEG:.1f} deg).")
+    return out
+
+
+def ankle_section(report: dict[str, Any]) -> list[str]:
+    """The report.html section on the ankle's alignment (empty without a patient)."""
+    words = ankle_words(report)
+    if not words:
+        return []
+    a = report["ankle_misalignment"]
+    rows = [[what, f"{1e3 * part['max']:.1f}", f"{1e3 * part['rms']:.1f}"] for what, part in (
+        ("in all", a), ("forward, back or sideways", a["horizontal"]),
+        ("up or down", a["vertical"]))]
+    return ["<h2>The ankle's alignment</h2>",
+            "<p>" + " ".join(html.escape(w) for w in words) + "</p>",
+            _table(["ankle centre from its place", "largest [mm]", "RMS [mm]"], rows)]
+
+
 def render_pdf(report: dict[str, Any], figures: dict[str, Any]) -> bytes:
     """The report as a PDF: a summary page, then the figures (matplotlib's PdfPages)."""
     import matplotlib.pyplot as plt
@@ -415,6 +474,8 @@ def render_pdf(report: dict[str, Any], figures: dict[str, Any]) -> bytes:
     for r in (report.get("clinical") or {}).get("directions", []):
         lines.append(f"  {r['direction']:<15} {_f(r['reached_deg']):>6} / "
                      f"{_f(r['working_limit_deg'])}")
+    if report.get("ankle_misalignment"):
+        lines += ["", "The ankle's alignment:"] + [f"  {w}" for w in ankle_words(report)]
     lines += ["", "Actuator forces (lowest .. highest, N):"]
     for s in report.get("sliders", []):
         lines.append(f"  actuator {s['slider']}: {s['min_force']:.1f} .. {s['max_force']:.1f}")

@@ -73,7 +73,9 @@ from prs3opt.exercise import (
     check_tightens,
     combine_overrides,
     load_exercise,
+    with_patient_limits,
 )
+from prs3opt.model.ankle import ankle_report, ankle_target, platform_rotations
 from prs3opt.model.load import Load
 from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, time_invariant_load
@@ -117,7 +119,8 @@ _RAMP_PEAK = 1.875
 _RAMP_MIN = 0.4
 
 # ====================================================================== references
-def movement_reference(item: SessionItem, side: str, scale: float = 1.0) -> SequenceSpec:
+def movement_reference(item: SessionItem, side: str, scale: float = 1.0, *,
+                       anatomical: bool = False) -> SequenceSpec:
     """One repetition of a movement as a reference spec (SI), from and back to neutral.
 
     dorsiflexion_plantarflexion and inversion_eversion: minimum-jerk ramps neutral -> first
@@ -125,7 +128,9 @@ def movement_reference(item: SessionItem, side: str, scale: float = 1.0) -> Sequ
     peak speed is ``item.speed``. circumduction: a ramp to the ellipse's centre, ``turns``
     turns of the ellipse through the four end ranges with a half-turn fade in and out, and
     a ramp back. ``scale`` multiplies the end ranges (warm-up); the speed is kept.
+    ``anatomical``: anatomical angles (inversion, plantarflexion; either foot's signs).
     """
+    side = "right" if anatomical else side
     v = float(item.speed or 1.0)
     r = {k: scale * x for k, x in item.ranges().items()}
     parts: list[Any] = []
@@ -316,6 +321,59 @@ class _JoinedReference(Reference):
             out = ca.if_else(t < seg.ref_start + seg.ref_duration, piece, out)
         return out
 
+    def height_offset_expression(self, t: ca.SX) -> ca.SX:  # noqa: D102
+        out = ca.SX(self._rest_offset) + 0 * t
+        for seg in reversed(self.segments):
+            ref = self._part(seg)
+            piece = (ca.SX(self._rest_offset) + 0 * t if ref is None
+                     else ref.height_offset_expression(t - seg.ref_start))
+            out = ca.if_else(t < seg.ref_start + seg.ref_duration, piece, out)
+        return out
+
+    @property
+    def _rest_offset(self) -> float:  # the rests': the first repetition's at its start
+        ref = next(self._part(s) for s in self.segments if s.plan is not None)
+        return float(ref.height_offset(np.array([0.0]))[0])
+
+    def _per_part(self, t: np.ndarray, of: Any, rest: Any) -> list[tuple[np.ndarray, Any]]:
+        """(mask, values) per part at reference times t: ``of(reference, local times)``
+        for a repetition, ``rest(segment, n)`` for a rest."""
+        t = np.atleast_1d(np.asarray(t, dtype=float)).reshape(-1)
+        starts = np.array([s.ref_start for s in self.segments])
+        k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.segments) - 1)
+        out = []
+        for i, seg in enumerate(self.segments):
+            m = k == i
+            if m.any():
+                ref = self._part(seg)
+                out.append((m, rest(seg, int(m.sum())) if ref is None else
+                            of(ref, np.clip(t[m] - seg.ref_start, 0.0, ref.duration))))
+        return out
+
+    def height_offset(self, t: np.ndarray) -> np.ndarray:  # noqa: D102
+        t = np.atleast_1d(np.asarray(t, dtype=float)).reshape(-1)
+        out = np.zeros(t.size)
+        for m, v in self._per_part(t, lambda ref, u: ref.height_offset(u),
+                                   lambda seg, n: np.full(n, self._rest_offset)):
+            out[m] = v
+        return out
+
+    def foot_rotations(self, t: np.ndarray) -> np.ndarray | None:
+        """The foot's orientation each part asks for (N, 3, 3): the platform's own where a
+        part is in platform angles or a rest; None when no part is anatomical."""
+        if all(getattr(self._part(s), "axes", None) is None for s in self.segments):
+            return None
+
+        def of(ref: Reference, u: np.ndarray) -> np.ndarray:
+            foot = getattr(ref, "foot_rotations", lambda _u: None)(u)
+            return platform_rotations(ref.evaluate(u)[0]) if foot is None else foot
+
+        out = np.zeros((np.size(t), 3, 3))
+        for m, v in self._per_part(t, of, lambda seg, n: np.repeat(
+                platform_rotations(np.asarray([seg.pose])), n, axis=0)):
+            out[m] = v
+        return out
+
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """q_ref and its derivatives at reference times t (s), each (N, 3), per part."""
         t = np.atleast_1d(np.asarray(t, dtype=float)).reshape(-1)
@@ -432,6 +490,7 @@ class SessionPlan:
             "joins": self.joins(),
             "margins": {k: m.to_dict() for k, m in self.verification.margins.items()},
             "limits": self.problem.limits.model_dump(),
+            **ankle_report(self.problem, d),
             "notes": list(self.session.notes),
             "setpoints": self.setpoints.summary(),
             "safe_stop": self.safe_stop.to_dict(),
@@ -485,20 +544,25 @@ def _intervals(session: SessionConfig, duration: float, override: int | None) ->
     return int(min(200, max(30, math.ceil(5.0 * duration))))
 
 
-def _item_exercise(session: SessionConfig, k: int, item: SessionItem, side: str,
+def _item_exercise(session: SessionConfig, k: int, item: SessionItem, patient: PatientConfig,
                    robot_file: str, patient_file: str) -> tuple[PlanningExercise, int, float]:
     """The item's exercise for one repetition at 100 %, its repetitions and rest between.
 
     The item's exercise's limits and the session's may only tighten the session robot's;
-    where both give a limit, the stricter holds (and the lower speed limit).
+    where both give a limit, the stricter holds (and the lower speed limit). A movement is
+    in anatomical angles when the patient file has ``ankle.axes``; the item's or the
+    session's ``pivot`` replaces an exercise's.
     """
+    side = patient.side
+    anatomical = patient.ankle.axes is not None
     file = session.source
     where = f"items[{k}]"
     robot_cfg = load_robot_config(robot_file)
     limits_at = (file, f"{where}.exercise.limits.")
     if item.movement is not None:
-        spec = movement_reference(item, side)
-        ex = PlanningExercise(name=item.label(), reference=spec, source=file)
+        spec = movement_reference(item, side, anatomical=anatomical)
+        ex = PlanningExercise(name=item.label(), reference=spec, source=file,
+                              angles="anatomical" if anatomical else "platform")
         reps, between = item.repetitions or 1, item.rest_between_s or 0.0
     elif isinstance(item.exercise, str):
         try:
@@ -522,9 +586,10 @@ def _item_exercise(session: SessionConfig, k: int, item: SessionItem, side: str,
     limits = LimitOverrides.model_validate(combine_overrides(ex.limits.overrides(),
                                                              session.limits.overrides()))
     speeds = [s for s in (ex.speed_limit, session.speed_limit) if s is not None]
+    pivot = item.pivot or session.pivot or ex.pivot
     ex = ex.model_copy(update={
         "robot": robot_file, "patient": patient_file, "mode": item.mode or session.mode,
-        "repetitions": 1, "rest": Rest(), "limits": limits,
+        "pivot": pivot, "repetitions": 1, "rest": Rest(), "limits": limits,
         "speed_limit": min(speeds) if speeds else None,
         "verify": VerifyOptions(rate=session.rate)})
     return ex, reps, between
@@ -602,7 +667,7 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
     # the repetitions, item by item: (item, rep, scale, exercise)
     jobs: list[tuple[int, list[float], float, PlanningExercise]] = []
     for k, item in enumerate(session.items):
-        ex, reps, between = _item_exercise(session, k, item, patient.side, robot_file,
+        ex, reps, between = _item_exercise(session, k, item, patient, robot_file,
                                            patient_file)
         warm = session.warmup if item.warmup is None else item.warmup
         warm = list(warm)[: max(reps - 1, 0)]
@@ -697,11 +762,12 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
     first = next(s.plan for s in segs if s.plan is not None)
     session_ex = first.exercise.model_copy(update={"limits": LimitOverrides.model_validate(
         session.limits.overrides()), "speed_limit": session.speed_limit})
-    limits = session_ex.limits_for(robot.limits)
+    limits = with_patient_limits(session_ex.limits_for(robot.limits), patient)
     problem = OcpProblem(
         robot=robot, reference=_JoinedReference(segs), mode="track", limits=limits,
         rom=patient.angle_bounds(), load=load, stiffness=patient.ankle.stiffness,
-        damping=patient.ankle.damping, options=OcpOptions(), key=f"session|{session.name}")
+        damping=patient.ankle.damping, options=OcpOptions(), key=f"session|{session.name}",
+        ankle=ankle_target(patient, session.pivot or "platform", patient.ankle.axes is not None))
     trajectory = SessionTrajectory(segs)
     _check_joins(segs, session)
     try:

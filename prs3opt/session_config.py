@@ -102,6 +102,8 @@ class SessionItem(_Model):
     default the session's."""
     mode: Literal["track", "time_optimal", "shaped"] | None = None
     """Planning mode (default the session's)."""
+    pivot: Literal["platform", "ankle"] | None = None
+    """Centre of the rotations (default the session's; see :class:`SessionConfig`)."""
 
     @model_validator(mode="after")
     def _one_kind(self) -> SessionItem:
@@ -157,6 +159,11 @@ class SessionConfig(_Model):
     """Patient config name or path."""
     mode: Literal["track", "time_optimal", "shaped"] = "shaped"
     """Planning mode of every item (an item may override it)."""
+    pivot: Literal["platform", "ankle"] | None = None
+    """Centre of the rotations of every item (an item may override it): ``ankle`` keeps the
+    patient's ankle centre at its height (the platform's height follows the tilt),
+    ``platform`` rotates about the platform centre; default: ``platform`` for movements, an
+    exercise file's own ``pivot:`` for exercise items."""
     warmup: Warmup = []
     """Amplitudes of each item's first repetitions (file: ``warmup_percent: [50, 75]``)."""
     rest_start_s: TimeSpan = 1.0

@@ -58,6 +58,7 @@ __all__ = [
     "foot_rotation",
     "best_platform_angles",
     "rotation_matrices",
+    "platform_rotations",
     "ankle_positions",
     "misalignment_parts",
     "orientation_residual",
@@ -96,10 +97,13 @@ class AnkleTarget:
     pivot : {"platform", "ankle"}
         The exercise's ``pivot:`` (in ``track``, ``ankle`` puts the ankle centre's deviation
         into the objective).
+    axes : tuple of numpy.ndarray, optional
+        (u_tc, u_st) of :func:`axis_directions`, when the exercise is in anatomical angles.
     """
 
     centre: tuple[float, float, float]
     pivot: str = "platform"
+    axes: tuple[np.ndarray, np.ndarray] | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         if self.pivot not in PIVOTS:
@@ -111,11 +115,14 @@ class AnkleTarget:
         return np.asarray(self.centre, dtype=float)[None, :] + off * _EZ[None, :]
 
 
-def ankle_target(patient: PatientConfig | None, pivot: str = "platform") -> AnkleTarget | None:
-    """The ankle target of a patient (None without a patient: there is no foot)."""
+def ankle_target(patient: PatientConfig | None, pivot: str = "platform",
+                 anatomical: bool = False) -> AnkleTarget | None:
+    """The ankle target of a patient (None without a patient: there is no foot), with the
+    axes of its anatomical angles when ``anatomical``."""
     if patient is None:
         return None
-    return AnkleTarget(patient.ankle.position, pivot)
+    axes = axis_directions(patient.ankle.axes, patient.side) if anatomical else None
+    return AnkleTarget(patient.ankle.position, pivot, axes)
 
 
 @dataclass(frozen=True)
@@ -385,6 +392,14 @@ def rotation_matrices(alpha: np.ndarray, beta: np.ndarray, gamma: np.ndarray) ->
     return rx @ ry @ rz
 
 
+def platform_rotations(q: np.ndarray) -> np.ndarray:
+    """The platform's orientation R = Rx Ry Rz(gamma) at poses q (N, 3), gamma the
+    closed-form parasitic spin, (N, 3, 3), NumPy."""
+    q = np.asarray(q, dtype=float).reshape(-1, 3)
+    a, b = q[:, 1], q[:, 2]
+    return rotation_matrices(a, b, np.arctan2(-np.sin(a) * np.sin(b), np.cos(a) + np.cos(b)))
+
+
 def ankle_positions(x: np.ndarray, y: np.ndarray, q: np.ndarray, gamma: np.ndarray,
                     centre: Any) -> np.ndarray:
     """A = p + R c at N poses, (N, 3), m: p = (x, y, z) and R = Rx Ry Rz(gamma) from the
@@ -445,7 +460,7 @@ def ankle_report(problem: Any, dense: Any) -> dict[str, Any]:
         rot = rotation_matrices(dense.q[:, 1], dense.q[:, 2], dense.gamma)
         residual = orientation_residual(rot, foot)
         k = int(np.argmax(residual))
-        axes = getattr(problem.reference, "axes", None)
+        axes = target.axes
         out["foot_orientation"] = {
             **_stats(residual), "time": float(dense.t[k]),
             "axes": None if axes is None else {"talocrural": [float(v) for v in axes[0]],

@@ -5,7 +5,8 @@ The ankle centre A(q) = p + R c (:mod:`prs3opt.model.ankle`) belongs at
 T(t) = c + (0, 0, z_off(t)), z_off the reference's height offset. The limit
 ``ankle_misalignment_max`` bounds |A - T|:
 
-- in ``track`` as one row per check point, |A(q) - T(t)|^2 <= (m (1 - BACKOFF))^2 (smooth),
+- in ``track`` as one row per check point, |A(q) - T(t)|^2 <= (m (1 - BACKOFF))^2 (smooth;
+  :data:`BACKOFF`),
   at the nodes, the interval midpoints and quarters (the block ``ankle_misalignment_max`` of
   :mod:`prs3opt.ocp.rows`); the plan may leave the reference to meet it, by lowering the
   tilt (the horizontal part) or moving z (the vertical part);
@@ -32,10 +33,16 @@ from prs3opt.model.ankle import ankle_function, ankle_positions, misalignment_pa
 if TYPE_CHECKING:
     from prs3opt.ocp.problem import OcpProblem
 
-__all__ = ["BLOCK", "misalignment_rows", "tracking_deviation", "check_ankle"]
+__all__ = ["BLOCK", "BACKOFF", "misalignment_rows", "tracking_deviation", "check_ankle"]
 
 #: The name of the misalignment's block of rows (the limit's key).
 BLOCK = "ankle_misalignment_max"
+#: Relative back-off of the misalignment bound in the NLP. The limit binds over whole
+#: stretches of a track plan, and between its check points (every quarter interval) the
+#: misalignment bulges past them by up to 3.6e-4 of the bound (measured on the shipped
+#: dorsiflexion_plantarflexion exercise at 15 mm): the bound is met on the dense grid with
+#: this back-off.
+BACKOFF = 1e-3
 
 
 def misalignment_rows(problem: OcpProblem, q: Any, t: Any) -> Any:

@@ -39,6 +39,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "BACKOFF",
+    "EIGHTHS",
     "CACHE_SIZE",
     "INSIDE",
     "TABLE_STEP",
@@ -62,6 +63,9 @@ __all__ = [
 
 #: Relative back-off of the OCP's bounds (the dense check tolerates more, see verify.py).
 BACKOFF = 1e-4
+#: The check points at the odd eighths of every interval (with the nodes, midpoints and
+#: quarters: eight an interval, for the ankle's misalignment, :mod:`prs3opt.ocp.ankle`).
+EIGHTHS = (0.125, 0.375, 0.625, 0.875)
 #: How many problems' evaluators (and, in :mod:`prs3opt.ocp.solve`, built NLPs) are kept.
 CACHE_SIZE = 8
 
@@ -153,9 +157,9 @@ def block_bounds(problem: OcpProblem, name: str) -> tuple[np.ndarray, np.ndarray
     if name == "condition_max":
         lo = -np.inf if lim.condition_max is None else 0.0
         return np.full(condition.ROWS, lo), np.full(condition.ROWS, np.inf)
-    if name == ankle.BLOCK:  # |A - T|^2 <= m^2, backed off like the rates (it binds over stretches)
+    if name == ankle.BLOCK:  # |A - T|^2 <= m^2, backed off (it binds over whole stretches)
         m = lim.ankle_misalignment_max
-        bound = np.inf if m is None or problem.ankle is None else (m * shrink) ** 2
+        bound = np.inf if m is None or problem.ankle is None else (m * (1 - ankle.BACKOFF)) ** 2
         return np.array([-np.inf]), np.array([bound])
     raise KeyError(name)
 
@@ -408,6 +412,9 @@ def grid_states(nodes: np.ndarray, jerk: np.ndarray, duration: float
             "quarters": (np.hstack([np.vstack([*flow(
                 x[:, :-1], v[:, :-1], a[:, :-1], jerk, f * h), jerk]) for f in (0.25, 0.75)]),
                 np.concatenate([(np.arange(n_int) + f) * h for f in (0.25, 0.75)])),
+            "eighths": (np.hstack([np.vstack([*flow(
+                x[:, :-1], v[:, :-1], a[:, :-1], jerk, f * h), jerk]) for f in EIGHTHS]),
+                np.concatenate([(np.arange(n_int) + f) * h for f in EIGHTHS])),
             "ends": (np.vstack([nodes[:, 1:], jerk]), tn[1:])}
 
 
@@ -418,7 +425,7 @@ def block_points(problem: OcpProblem, block: RowBlock) -> tuple[str, ...]:
     between check points the rows bulge past them by the square of the spacing."""
     where = ("nodes", "mid") if block.motion else ("nodes",)
     if block.name == ankle.BLOCK:  # binds over stretches of a track plan: denser points
-        where = ("nodes", "mid", "quarters")
+        where = ("nodes", "mid", "quarters", "eighths")
     if block.motion and problem.mode == "time_optimal":
         where += ("quarters",)
     if block.name == "slider_jerk":
@@ -429,7 +436,8 @@ def block_points(problem: OcpProblem, block: RowBlock) -> tuple[str, ...]:
 def _point_count(problem: OcpProblem, block: RowBlock) -> int:
     """How many points a block is constrained at (see :func:`block_points`)."""
     n_int = problem.options.intervals
-    per = {"nodes": n_int + 1, "mid": n_int, "quarters": 2 * n_int, "ends": n_int}
+    per = {"nodes": n_int + 1, "mid": n_int, "quarters": 2 * n_int, "ends": n_int,
+           "eighths": len(EIGHTHS) * n_int}
     return sum(per[k] for k in block_points(problem, block))
 
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from prs3opt.ocp.ankle import tracking_deviation
 from prs3opt.ocp.rows import (
+    EIGHTHS,
     all_blocks,
     aux_layout,
     block_bounds,
@@ -130,6 +131,9 @@ class MultipleShootingJerk(Transcription):
                "quarters": (ca.horzcat(*(ca.vertcat(*flow(
                    x[:, :-1], v[:, :-1], a[:, :-1], jerk, f * h), jerk) for f in (0.25, 0.75))),
                    ca.horzcat(*((ca.DM(np.arange(n_int)).T + f) * h for f in (0.25, 0.75)))),
+               "eighths": (ca.horzcat(*(ca.vertcat(*flow(
+                   x[:, :-1], v[:, :-1], a[:, :-1], jerk, f * h), jerk) for f in EIGHTHS)),
+                   ca.horzcat(*((ca.DM(np.arange(n_int)).T + f) * h for f in EIGHTHS))),
                "ends": (ca.vertcat(nodes[:, 1:], jerk), tn[:, 1:])}
         evs = evaluators(problem)
         offset, aux_at, limit_at = 0, n_main, n_ref
