@@ -513,7 +513,7 @@ class PlanningExercise(_Model):
             needs = [f"{k}: {getattr(self, k)}" for k in ("pivot", "angles")
                      if getattr(self, k) != "platform"]
             if self.limits.ankle_misalignment_max is not None:
-                needs.append("limits.ankle_misalignment_max")
+                needs.append("ankle_misalignment_max (a limit)")
             if needs:
                 raise ConfigError(f"{self.source}: {needs[0]}: needs a patient (the ankle's"
                                   " centre and axes are in the patient file); add patient:")

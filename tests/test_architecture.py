@@ -46,7 +46,8 @@ ALLOWED_LONG: set[str] = set()
 LAYERS = (
     ("foundation", ("prs3opt.exceptions", "prs3opt.interrupts", "prs3opt.diagnostics",
                     "prs3opt.limits", "prs3opt.budgets", "prs3opt.safe_yaml",
-                    "prs3opt.config_errors", "prs3opt.expressions", "prs3opt.io",
+                    "prs3opt.config_errors", "prs3opt.config_types", "prs3opt.expressions",
+                    "prs3opt.io",
                     "prs3opt.units", "prs3opt.config", "prs3opt.reference",
                     "prs3opt.exercise", "prs3opt.session_config")),
     ("model", ("prs3opt.model", "prs3opt.drive", "prs3opt.motion", "prs3opt.verify")),

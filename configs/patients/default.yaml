@@ -7,9 +7,11 @@ payload:                    # foot and shoe, fixed on the platform
   centroid: [0.04, 0.0, 0.05]   # m, platform frame: ahead of and above the platform centre
   inertia: [0.0012, 0.0065, 0.0060]  # kg m^2, about the centroid (Ixx, Iyy, Izz)
 ankle:
-  height: 0.08              # m, ankle joint centre above the platform centre
+  centre: [0.0, 0.0, 0.08]   # m, ankle joint centre in the platform frame (x toes, y medial, z up)
   stiffness: [5.0, 10.0]    # N m/rad, passive, about x (inversion/eversion) and y (dorsi/plantar)
   damping: [0.1, 0.2]       # N m s/rad, passive, about x and y
+  # axes: {}                # the talocrural and subtalar axes (Inman's means: docs/ankle.md);
+  #                         # with them, sessions move about these anatomical axes
 range_of_motion:            # anatomical limits (literature), deg
   dorsiflexion_deg: 20      # 0.349066 rad
   plantarflexion_deg: 50    # 0.872665 rad

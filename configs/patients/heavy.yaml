@@ -8,7 +8,7 @@ payload:                    # foot and walking boot, fixed on the platform
   centroid: [0.05, 0.0, 0.07]   # m, platform frame: ahead of and above the platform centre
   inertia: [0.004, 0.018, 0.016]  # kg m^2, about the centroid (Ixx, Iyy, Izz)
 ankle:
-  height: 0.09              # m, ankle joint centre above the platform centre
+  centre: [0.0, 0.0, 0.09]   # m, ankle joint centre in the platform frame (x toes, y medial, z up)
   stiffness: [15.0, 30.0]   # N m/rad, passive, about x (inversion/eversion) and y (dorsi/plantar)
   damping: [0.3, 0.6]       # N m s/rad, passive, about x and y
 range_of_motion:            # a stiffer ankle than the literature's defaults, deg
