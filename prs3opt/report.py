@@ -431,7 +431,7 @@ def ankle_words(report: dict[str, Any]) -> list[str]:
     if a["pivot"] == "ankle":
         out.append("The foot plate rises and sinks with the tilt so that the ankle centre keeps"
                    " its height (pivot about the ankle). The forward, backward and sideways"
-                   " drag remains: the robot cannot move the plate sideways.")
+                   " drag remains: the robot cannot slide the plate horizontally.")
     else:
         out.append("The robot turns about the foot plate's centre (pivot: platform); turning"
                    " about the ankle (pivot: ankle) would remove the up-and-down part.")

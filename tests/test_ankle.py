@@ -371,3 +371,39 @@ def test_report_says_it_in_mm(patient_file) -> None:
     assert "The ankle&#x27;s alignment" in page or "The ankle's alignment" in page
     assert f"{1e3 * a['max']:.1f} mm" in page and "keeps its height" in page
     assert "ankle.png" in files and files["ankle.png"][:4] == b"\x89PNG"
+
+
+def test_cli_refuses_in_one_line_with_what_the_path_needs(tmp_path, capsys) -> None:
+    from prs3opt.cli import main
+
+    code = main(["plan", str(CONFIG_DIR / "exercises" / "dorsiflexion_plantarflexion.yaml"),
+                 "--limit", "ankle_misalignment_max=0.02", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip()
+    assert code == 3 and len(err.splitlines()) == 1
+    assert "ankle_misalignment_max >= 0.02602 m" in err and "25.2 mm" in err
+    assert not (tmp_path / "o").exists()
+    code = main(["plan", str(CONFIG_DIR / "exercises" / "paper_eq24.yaml"), "--limit",
+                 "ankle_misalignment_max=20", "--out", str(tmp_path / "o")])
+    assert code == 2 and "did you mean 0.02 (20 mm)" in capsys.readouterr().err
+
+
+def test_session_about_the_ankle_with_the_patients_axes(tmp_path) -> None:
+    """A session's movements go about the patient's axes when the patient file has them,
+    and its pivot keeps the ankle centre's height over the whole session."""
+    from prs3opt.session import plan_session, session_from_dict
+
+    patient = _patient(tmp_path, side="left", axes="axes: {}")
+    items = [{"movement": "inversion_eversion", "inversion_deg": 10, "eversion_deg": 5,
+              "speed_deg_s": 20, "repetitions": 1}]
+    sp = plan_session(session_from_dict({"patient": patient, "pivot": "ankle",
+                                         "items": items, "intervals": 30},
+                                        file="s.yaml"), progress=False)
+    d, rep = sp.dense, sp.summary()
+    ankle = _numpy_ankle(d.q, (CENTRE[0], CENTRE[1], CENTRE[2]))
+    assert np.abs(ankle - d.ankle).max() < 1e-12
+    assert np.abs(ankle[:, 2] - CENTRE[2]).max() < 1e-9  # pivot: ankle, no height offset
+    assert rep["ankle_misalignment"]["pivot"] == "ankle"
+    assert rep["foot_orientation"]["max"] > np.radians(2.0)  # inversion about the subtalar axis
+    # a left foot's inversion is alpha < 0 and the subtalar axis couples plantarflexion to it
+    i = int(np.argmin(d.q[:, 1]))
+    assert d.q[i, 1] < -0.1 and d.q[i, 2] > 0.01

@@ -321,7 +321,7 @@ class PlatformReference(Reference):
         return ca.Function("mapping_check", [s], [best_platform_angles(
             foot_rotation(self.axes, s[2], s[1]))[2]])
 
-    def check_mapping(self, rate: float = 1000.0) -> float:
+    def check_mapping(self, rate: float = 100.0) -> float:
         """The largest gradient of the mapping's objective on a grid of ``rate`` Hz
         (0 for platform angles).
 
