@@ -350,6 +350,23 @@ case("patient-as-exercise", args("plan", str(CONFIG_DIR / "patients" / "default.
                                  "--out", "{out}"), "this is a patient file")
 case("patient-dup-key", patient_plan(yaml.safe_dump(PATIENT) + "side: left\n"),
      "duplicate key 'side'")
+# the ankle (docs/ankle.md): lengths in m, axes' angles with their unit, the patient's limit
+case("patient-ankle-centre-mm", patient_plan({**PATIENT, "ankle": {"centre": [0, 0, 80]}}),
+     r"ankle\.centre\[2\]: 80 m is not an ankle position.*did you mean 0\.08 \(80 mm\)")
+case("patient-ankle-centre-and-height", patient_plan(
+    {**PATIENT, "ankle": {"centre": [0, 0, 0.08], "height": 0.09}}), "not both")
+case("patient-ankle-axis-bare", patient_plan(
+    {**PATIENT, "ankle": {"axes": {"subtalar": {"inclination": 42}}}}),
+     r"inclination: 42 has no unit.*did you mean inclination_deg: 42\?")
+case("patient-misalignment-mm", patient_plan(
+    {**PATIENT, "limits": {"ankle_misalignment_max": 25}}), r"did you mean 0\.025 \(25 mm\)")
+case("patient-limits-force", patient_plan({**PATIENT, "limits": {"force_max": 100}}),
+     r"limits\.force_max: unknown key.*allowed: ankle_misalignment_max")
+case("exercise-pivot-without-patient", plan(ex(pivot="ankle", patient=DROP)),
+     "pivot: ankle: needs a patient")
+case("exercise-angles-unknown", plan(ex(patient="default", angles="degrees")), "angles")
+case("robot-misalignment", robot_ws(_set(ROBOT, {"limits.ankle_misalignment_max": 0.02})),
+     "the ankle's misalignment is the patient's limit")
 
 # ---------------------------------------------------------------------- sessions
 case("session-bare-speed", session(se(**{"items.0.speed": 20, "items.0.speed_deg_s": DROP})),
