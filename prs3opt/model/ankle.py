@@ -75,8 +75,9 @@ PIVOTS = ("platform", "ankle")
 #: the subtalar and talocrural axes (inversion, plantarflexion).
 ANGLE_KINDS = ("platform", "anatomical")
 #: Newton steps of :func:`best_platform_angles` (quadratic convergence from the sole's
-#: normal: the gradient is below 1e-15 after 4 within the default patient's range, and after
-#: 6 out to 45 deg of inversion with 45 deg of plantarflexion).
+#: normal, Inman's axes: the gradient is below 1e-14 after 4 in the default patient's working
+#: range, 2e-7 at its anatomical limits (35 deg of inversion with 50 deg of
+#: plantarflexion), and below 1e-15 there and at 45 deg with 45 deg after 6).
 NEWTON_STEPS = 6
 #: Largest gradient of tr(R^T R_f) (per rad) accepted at the mapped pose: the mapping has
 #: converged to round-off (:meth:`PlatformReference.check_mapping`).
