@@ -13,14 +13,16 @@ data -> the writer.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from prs3opt.exceptions import Prs3Error, SetpointError
+from prs3opt.exceptions import Prs3Error, SetpointError, VerificationError
 from prs3opt.interrupts import checkpoint
-from prs3opt.plan import Plan, plan_exercise
+from prs3opt.limits import passed
+from prs3opt.plan import Plan, plan_exercise, raised_backoff, solve_within_limits
 from prs3opt.stream import (
     SafeStopEnvelope,
     Setpoints,
@@ -28,8 +30,8 @@ from prs3opt.stream import (
     smooth_setpoints,
 )
 
-__all__ = ["DROPPED_LIMIT_HEADROOM", "RobotPlan", "prepare", "setpoints_for", "stream_for",
-           "stream_limits"]
+__all__ = ["DROPPED_LIMIT_HEADROOM", "STREAM_ROUNDS", "RobotPlan", "prepare", "setpoints_for",
+           "stream_for", "stream_limits", "stream_backoff", "stream_within_limits"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,6 +106,54 @@ def setpoints_for(plan: Plan) -> tuple[Setpoints, SafeStopEnvelope]:
     return stream_for(plan.problem, plan.dense)
 
 
+#: Most re-plans of one plan whose stream passes a limit the plan meets.
+STREAM_ROUNDS = 2
+
+
+def stream_backoff(plan: Plan, exc: VerificationError
+                   ) -> tuple[dict[str, float], list[dict[str, Any]]] | None:
+    """The raised back-off that should make a plan's stream meet the limits its re-check
+    found passed (:func:`prs3opt.plan.raised_backoff` with the plan's own margins), or None
+    when a passed limit is not one the OCP can back off (the stream's own checks: the drive
+    thrust, the deviation; the poses in the path modes) or the error names no limit."""
+    over = passed(exc.violations)
+    if not over:
+        return None
+    return raised_backoff(plan.problem, over, "stream", plan.backoff.rounds,
+                          plan.verification.margins)
+
+
+def stream_within_limits(plan: Plan) -> tuple[Plan, Setpoints, SafeStopEnvelope]:
+    """A plan's stream and safe stop; where the stream passes a limit the plan meets (it
+    lags the plan, or rounds differently), the plan is solved again with that limit's
+    back-off raised by the stream's excess (:func:`stream_backoff`, warm, at most
+    :data:`STREAM_ROUNDS` times), so that the stream and the plan agree on the limit.
+
+    Returns
+    -------
+    tuple
+        The plan (re-planned or not), its setpoints and its safe-stop envelope.
+
+    Raises
+    ------
+    SetpointError, VerificationError
+        As :func:`stream_for`, when re-planning cannot make the stream meet the limits.
+    """
+    rounds = 0
+    while True:
+        try:
+            sp, stop = setpoints_for(plan)
+            return plan, sp, stop
+        except VerificationError as exc:
+            more = stream_backoff(plan, exc) if rounds < STREAM_ROUNDS else None
+            if more is None:
+                raise
+        rounds += 1
+        history = dataclasses.replace(plan.backoff, raised=(*plan.backoff.raised, *more[1]))
+        plan = solve_within_limits(plan.exercise, plan.problem, plan.rate, plan.solution,
+                                   more[0], history)
+
+
 def prepare(source: Any, *, servo: bool = False, **plan_options: Any) -> RobotPlan:
     """Plan an exercise, make its setpoints and safe stop, and optionally study the servo.
 
@@ -124,7 +174,7 @@ def prepare(source: Any, *, servo: bool = False, **plan_options: Any) -> RobotPl
     checkpoint("plan")
     plan = plan_exercise(source, **plan_options)
     checkpoint("setpoints")
-    sp, stop = setpoints_for(plan)
+    plan, sp, stop = stream_within_limits(plan)
     study = None
     if servo:
         from prs3opt.servo import servo_study

@@ -3,12 +3,21 @@
 ``plan_exercise`` writes nothing and raises before anything could be written
 (InfeasiblePlan, VerificationError, ConfigError); the files of a plan are rendered and
 written as a whole folder by :mod:`prs3opt.outputs` (``write_plan``).
+
+The nominal limit is the limit: the OCP imposes every bound backed off by a small relative
+amount (:data:`prs3opt.limits.DEFAULT_BACKOFF`), the dense check then judges the plan
+against the bound as written, with nothing beyond floating-point rounding, and where it finds
+a limit passed (between the OCP's check points), that limit's back-off is raised by the
+measured excess (:func:`raised_backoff`) and the plan solved again, warm, at most
+:data:`BACKOFF_ROUNDS` solves in all (:class:`Backoff`, in report.json).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import io
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -27,12 +36,119 @@ from prs3opt.exercise import (
     load_exercise,
     validate_overrides,
 )
+from prs3opt.limits import DEFAULT_BACKOFF, LIMITS, Margin, nominal_bounds, spec
 from prs3opt.model.load import Load
 from prs3opt.model.robot import Robot, load_robot
-from prs3opt.ocp import OcpProblem, OcpSolution, check_feasibility, solve_ocp
-from prs3opt.verify import Verification, verify
+from prs3opt.ocp import OcpProblem, OcpSolution, all_blocks, check_feasibility, solve_ocp
+from prs3opt.verify import Verification, verification_error, verify
 
-__all__ = ["Plan", "CSV_COLUMNS", "dense_csv", "plan_exercise", "build_problem"]
+__all__ = ["Plan", "Backoff", "BACKOFF_ROUNDS", "BACKOFF_SAFETY", "CSV_COLUMNS", "dense_csv",
+           "backoff_limits", "raised_backoff", "plan_exercise", "solve_within_limits",
+           "build_problem"]
+
+#: Most solves of one plan: the first, and the re-solves with a raised back-off.
+BACKOFF_ROUNDS = 4
+#: A limit's back-off is raised by this factor times the excess the check measured.
+BACKOFF_SAFETY = 2.0
+
+
+@dataclass(frozen=True)
+class Backoff:
+    """The back-off a plan was solved with, and how it got there.
+
+    Attributes
+    ----------
+    relative : mapping of str to float
+        The relative back-off of every limit the OCP holds (:func:`backoff_limits`), by key
+        (:func:`prs3opt.limits.backed_off`).
+    rounds : int
+        Solves of the plan (1: the first back-off sufficed).
+    raised : tuple of dict
+        Every raise: the round after which it was made, the limit (key), the check that
+        found it passed (``dense`` or ``stream``), the excess measured (in the limit's unit)
+        and the new relative back-off.
+    """
+
+    relative: Mapping[str, float]
+    rounds: int = 1
+    raised: tuple[dict[str, Any], ...] = ()
+
+    def to_dict(self, problem: OcpProblem,
+                margins: Mapping[str, Margin] | None = None) -> dict[str, Any]:
+        """report.json's ``backoff``: per limit the relative back-off, the amount in the
+        limit's unit, and how close the plan came to the nominal bound on the dense grid
+        (its smallest margin, absolute and relative to the bound), with the rounds."""
+        bounds = nominal_bounds(problem.limits, problem.rom)
+        per: dict[str, Any] = {}
+        for key, rel in self.relative.items():
+            s = LIMITS[key]
+            ref = _scale(key, bounds[key])
+            near = [m for m in (margins or {}).values() if spec(m.name).key == key]
+            closest = min(near, key=lambda m: m.margin) if near else None
+            per[key] = {"relative": rel, "amount": rel * ref, "unit": s.unit,
+                        "margin": None if closest is None else closest.margin,
+                        "relative_margin": None if closest is None
+                        else closest.margin / ref}
+        return {"default": DEFAULT_BACKOFF, "rounds": self.rounds, "limits": per,
+                "raised": [dict(r) for r in self.raised]}
+
+
+def _scale(key: str, bound: Any) -> float:
+    """The magnitude a relative back-off of ``key`` is relative to (as
+    :func:`prs3opt.limits.backed_off`): max(|bound|, the quantity's scale), the largest
+    over a per-slider bound's finite values."""
+    b = np.abs(np.asarray(bound, dtype=float))
+    b = b[np.isfinite(b)]
+    return max(float(b.max()) if b.size else 0.0, LIMITS[key].scale)
+
+
+def backoff_limits(problem: OcpProblem) -> tuple[str, ...]:
+    """The limits in force that the OCP holds with rows, so that backing them off moves the
+    plan (in the path modes only the forces, the slider rates and the platform speed: the
+    poses are the reference's)."""
+    bounds = nominal_bounds(problem.limits, problem.rom)
+    return tuple(k for b in all_blocks(problem) for k in b.limits if k in bounds)
+
+
+def raised_backoff(problem: OcpProblem, passed: Iterable[Margin], check: str, after: int,
+                   plan_margins: Mapping[str, Margin] | None = None
+                   ) -> tuple[dict[str, float], list[dict[str, Any]]] | None:
+    """The back-off that should make a plan meet the limits a check found passed.
+
+    Each passed limit's back-off (of the limit whose bound it uses,
+    :attr:`LimitSpec.bound_key <prs3opt.limits.LimitSpec.bound_key>`) rises by
+    :data:`BACKOFF_SAFETY` times the excess, and at least by
+    :data:`~prs3opt.limits.DEFAULT_BACKOFF`. For a check of the stream (``plan_margins``
+    given: the plan's own margins), the plan must also leave the room by which the stream
+    passed the plan's own peak: the new amount is at least :data:`BACKOFF_SAFETY` times the
+    stream's excess plus the plan's margin. Several checks of one limit (per slider) raise
+    it to the largest of their needs.
+
+    Returns
+    -------
+    tuple or None
+        (the new back-off by key, the records of the raises), or None when a passed limit is
+        not one the OCP can back off (:func:`backoff_limits`).
+    """
+    bounds = nominal_bounds(problem.limits, problem.rom)
+    allowed = backoff_limits(problem)
+    new = {k: problem.backoff_of(k) for k in allowed}
+    records: list[dict[str, Any]] = []
+    for m in passed:
+        key = spec(m.name).bound_key
+        if key not in allowed:
+            return None
+        ref = _scale(key, bounds[key])
+        rel = problem.backoff_of(key) + max(BACKOFF_SAFETY * m.excess / ref, DEFAULT_BACKOFF)
+        mine = (plan_margins or {}).get(m.name)
+        if mine is not None:
+            rel = max(rel, BACKOFF_SAFETY * (m.excess + max(mine.margin, 0.0)) / ref)
+        if rel > new[key]:
+            new[key] = rel
+            records.append({"after_round": after, "limit": key, "check": check,
+                            "name": m.name, "excess": m.excess, "unit": m.unit,
+                            "relative": rel})
+    return new, records
 
 #: The columns of plan.csv, in order (the first 25 are fixed by the issue).
 CSV_COLUMNS = (
@@ -55,12 +171,18 @@ class Plan:
         The solver's result (trajectory, status, iterations, times, multipliers).
     verification : Verification
         The dense check: samples and the margin of every limit.
+    backoff : Backoff
+        The back-off the OCP was solved with (``problem.backoff``) and its rounds.
+    rate : float
+        The dense check's rate, Hz.
     """
 
     exercise: PlanningExercise
     problem: OcpProblem
     solution: OcpSolution
     verification: Verification
+    backoff: Backoff = field(default_factory=lambda: Backoff({}))
+    rate: float = 1000.0
 
     @property
     def mode(self) -> str:
@@ -117,6 +239,7 @@ class Plan:
             "dense_rate": float((d.t.size - 1) / max(d.t[-1], 1e-12)),
             "sliders": sliders,
             "margins": {k: m.to_dict() for k, m in self.verification.margins.items()},
+            "backoff": self.backoff.to_dict(self.problem, self.verification.margins),
             "tracking_deviation": self.deviation(),
             "limits": self.problem.limits.model_dump(),
         }
@@ -203,7 +326,8 @@ def build_problem(exercise: PlanningExercise, *, mode: str | None = None,
 def plan_exercise(source: str | Path | PlanningExercise, *, mode: str | None = None,
                   robot: Robot | None = None, limits: dict[str, Any] | None = None,
                   intervals: int | None = None, warm_start: Plan | None = None,
-                  rate: float | None = None) -> Plan:
+                  rate: float | None = None,
+                  backoff: Mapping[str, float] | None = None) -> Plan:
     """Plan an exercise and verify the plan densely; nothing is written.
 
     Parameters
@@ -226,6 +350,10 @@ def plan_exercise(source: str | Path | PlanningExercise, *, mode: str | None = N
         otherwise its trajectory).
     rate : float, optional
         Dense verification rate, Hz (default the exercise's ``verify.rate``, >= 1000).
+    backoff : mapping of str to float, optional
+        The relative back-off to start from, by limit key (default: that of ``warm_start``,
+        else :data:`~prs3opt.limits.DEFAULT_BACKOFF` for every limit); raised where the
+        dense check finds a limit passed (see the module's docstring).
 
     Returns
     -------
@@ -239,7 +367,8 @@ def plan_exercise(source: str | Path | PlanningExercise, *, mode: str | None = N
         Diagnosed before the solve (limit, sample, pose, excess) or IPOPT failed
         (status and statistics in ``details``).
     VerificationError
-        The solution violates a limit on the dense grid beyond the tolerance.
+        The plan passes a limit on the dense grid (beyond floating-point rounding) after
+        :data:`BACKOFF_ROUNDS` solves, or passes one the OCP cannot back off.
 
     Examples
     --------
@@ -253,7 +382,76 @@ def plan_exercise(source: str | Path | PlanningExercise, *, mode: str | None = N
         rate = validate_model(VerifyOptions, {"rate": rate}, file="rate argument").rate
     rate = rate or ex.verify.rate
     check_feasibility(problem, rate=rate)
+    if backoff is None and warm_start is not None:
+        backoff = warm_start.backoff.relative
     previous = warm_start.solution if warm_start is not None else None
-    solution = solve_ocp(problem, warm_start=previous)
-    verification = verify(problem, solution.trajectory, rate)
-    return Plan(ex, problem, solution, verification)
+    return solve_within_limits(ex, problem, rate, previous, backoff)
+
+
+def _totals(solves: list[OcpSolution]) -> OcpSolution:
+    """The last solution with the effort of every back-off round in it: IPOPT iterations,
+    solve and build times, NLP solves and refinements summed; ``warm`` as the first solve
+    started (from the caller's warm start, or not)."""
+    last = solves[-1]
+    if len(solves) == 1:
+        return last
+    stats = {**last.stats, "refinements": sum(int(s.stats.get("refinements", 0))
+                                               for s in solves)}
+    return dataclasses.replace(
+        last, iterations=sum(s.iterations for s in solves),
+        solve_time=sum(s.solve_time for s in solves),
+        build_time=sum(s.build_time for s in solves), warm=solves[0].warm,
+        rounds=sum(s.rounds for s in solves), stats=stats)
+
+
+def solve_within_limits(exercise: PlanningExercise, problem: OcpProblem, rate: float,
+                        previous: OcpSolution | None = None,
+                        backoff: Mapping[str, float] | None = None,
+                        history: Backoff | None = None) -> Plan:
+    """Solve, verify densely, and raise the back-off of any limit passed, until the plan
+    meets every nominal limit (at most :data:`BACKOFF_ROUNDS` solves, each warm-started
+    from the last).
+
+    Parameters
+    ----------
+    exercise : PlanningExercise
+        The exercise (with its overrides applied, as :func:`build_problem` returns it).
+    problem : OcpProblem
+        Its OCP.
+    rate : float
+        The dense check's rate, Hz.
+    previous : OcpSolution, optional
+        The solution to start the first solve from.
+    backoff : mapping of str to float, optional
+        The relative back-off to start from, by limit key (default
+        :data:`~prs3opt.limits.DEFAULT_BACKOFF` for every limit).
+    history : Backoff, optional
+        The rounds and raises of an earlier plan this one re-plans (its stream's re-check,
+        :mod:`prs3opt.pipeline`), counted on in the result's :class:`Backoff`.
+
+    Raises
+    ------
+    VerificationError
+        A limit is still passed after the last round, or the OCP cannot back it off.
+    """
+    allowed = backoff_limits(problem)
+    start = {k: float((backoff or {}).get(k, DEFAULT_BACKOFF)) for k in allowed}
+    problem = dataclasses.replace(problem, backoff=start)
+    before = history.rounds if history is not None else 0
+    raised: list[dict[str, Any]] = list(history.raised) if history is not None else []
+    solves: list[OcpSolution] = []
+    for rnd in range(1, BACKOFF_ROUNDS + 1):
+        solves.append(solve_ocp(problem, warm_start=previous))
+        solution = solves[-1]
+        verification = verify(problem, solution.trajectory, rate, raise_on_violation=False)
+        bad = verification.violations
+        if not bad:
+            return Plan(exercise, problem, _totals(solves), verification,
+                        Backoff(dict(problem.backoff), before + rnd, tuple(raised)), rate)
+        more = raised_backoff(problem, bad, "dense", before + rnd)
+        if more is None or rnd == BACKOFF_ROUNDS:
+            break
+        problem = dataclasses.replace(problem, backoff=more[0])
+        raised += more[1]
+        previous = solution
+    raise verification_error(bad, rate)

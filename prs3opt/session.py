@@ -36,6 +36,7 @@ only after every check has passed.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -74,11 +75,12 @@ from prs3opt.exercise import (
     combine_overrides,
     load_exercise,
 )
+from prs3opt.limits import Margin, passed
 from prs3opt.model.load import Load
 from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, time_invariant_load
 from prs3opt.pipeline import stream_for
-from prs3opt.plan import Plan, plan_exercise
+from prs3opt.plan import Plan, plan_exercise, raised_backoff, solve_within_limits
 from prs3opt.reference import Reference
 from prs3opt.session_config import (
     MOVEMENTS,
@@ -89,7 +91,7 @@ from prs3opt.session_config import (
     session_from_dict,
 )
 from prs3opt.units import platform_angles, to_deg
-from prs3opt.verify import Verification, verify
+from prs3opt.verify import Verification, verification_error, verify
 
 __all__ = [
     "MOVEMENTS",
@@ -271,9 +273,8 @@ class SessionTrajectory:
             m = k == i
             if not m.any():
                 continue
-            traj = (seg.plan.solution.trajectory if seg.plan is not None
-                    else _HoldTrajectory(np.asarray(seg.pose), seg.duration))
-            for o, v in zip(out, traj.sample(t[m] - seg.start), strict=True):
+            for o, v in zip(out, _segment_trajectory(seg).sample(t[m] - seg.start),
+                            strict=True):
                 o[m] = v
         return tuple(out)
 
@@ -660,7 +661,56 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
         raise ConfigError(f"{session.source}: items: a session needs at least one item")
     pose = tuple(float(v) for v in pose0)
 
-    # the timeline
+    # the whole, verified against the session's limits, and its stream (see _replans)
+    session_ex = planned[(jobs[0][0], jobs[0][1][0])].exercise.model_copy(update={
+        "limits": LimitOverrides.model_validate(session.limits.overrides()),
+        "speed_limit": session.speed_limit})
+    limits, t_verify, t_smooth = session_ex.limits_for(robot.limits), 0.0, 0.0
+    for rnd in range(SESSION_ROUNDS + 1):
+        segs = _timeline(session, jobs, planned, pose)
+        problem = OcpProblem(
+            robot=robot, reference=_JoinedReference(segs), mode="track", limits=limits,
+            rom=patient.angle_bounds(), load=load, stiffness=patient.ankle.stiffness,
+            damping=patient.ankle.damping, options=OcpOptions(), key=f"session|{session.name}")
+        _check_joins(segs, session)
+        t1 = time.perf_counter()
+        verification = verify(problem, SessionTrajectory(segs), session.rate,
+                              raise_on_violation=False)
+        t_verify += time.perf_counter() - t1
+        failure = (verification_error(verification.violations, session.rate,
+                                      "the whole session") if verification.violations else None)
+        if failure is None:
+            t2 = time.perf_counter()
+            try:
+                sp, stop = stream_for(problem, verification.dense)
+            except VerificationError as exc:
+                failure = exc
+            t_smooth += time.perf_counter() - t2
+        if failure is None:
+            break
+        replans = _replans(segs, failure) if rnd < SESSION_ROUNDS else None
+        if not replans:
+            raise _item_error(session, segs, failure) from failure
+        for key, (backoff, records) in replans.items():
+            old = planned[key]
+            history = dataclasses.replace(old.backoff, raised=(*old.backoff.raised, *records))
+            planned[key] = solve_within_limits(old.exercise, old.problem, old.rate,
+                                               old.solution, backoff, history)
+    return SessionPlan(session, patient, segs,
+                       tuple(RepetitionPlan(k, s, p) for (k, s), p in planned.items()),
+                       problem, verification, sp, stop, time.perf_counter() - t_start,
+                       {"plan_repetitions": t_plan, "verify_session": t_verify,
+                        "setpoints": t_smooth})
+
+
+#: Most re-plans of a session whose whole plan or stream passes a limit that its
+#: repetitions meet (see :func:`plan_session`).
+SESSION_ROUNDS = 2
+
+
+def _timeline(session: SessionConfig, jobs: list, planned: dict[tuple[int, float], Plan],
+              pose: tuple[float, float, float]) -> tuple[Segment, ...]:
+    """The session's repetitions and rests, in order, joined at the rest pose."""
     segments: list[Segment] = []
     clock = ref_clock = 0.0
 
@@ -690,36 +740,44 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
             after = session.items[k].rest_after_s
             rest(session.rest_between_items_s if after is None else after)
     rest(session.rest_end_s)
-    segs = tuple(segments)
+    return tuple(segments)
 
-    # the whole session, verified densely against the session's limits
-    t1 = time.perf_counter()
-    first = next(s.plan for s in segs if s.plan is not None)
-    session_ex = first.exercise.model_copy(update={"limits": LimitOverrides.model_validate(
-        session.limits.overrides()), "speed_limit": session.speed_limit})
-    limits = session_ex.limits_for(robot.limits)
-    problem = OcpProblem(
-        robot=robot, reference=_JoinedReference(segs), mode="track", limits=limits,
-        rom=patient.angle_bounds(), load=load, stiffness=patient.ankle.stiffness,
-        damping=patient.ankle.damping, options=OcpOptions(), key=f"session|{session.name}")
-    trajectory = SessionTrajectory(segs)
-    _check_joins(segs, session)
-    try:
-        verification = verify(problem, trajectory, session.rate)
-    except VerificationError as exc:
-        raise VerificationError(f"{session.source}: the whole session ({session.name}) against"
-                                f" the session's limits: {exc}", violations=exc.violations
-                                ) from None
-    t_verify = time.perf_counter() - t1
 
-    t2 = time.perf_counter()
-    sp, stop = stream_for(problem, verification.dense)
-    t_smooth = time.perf_counter() - t2
-    return SessionPlan(session, patient, segs,
-                       tuple(RepetitionPlan(k, s, p) for (k, s), p in planned.items()),
-                       problem, verification, sp, stop, time.perf_counter() - t_start,
-                       {"plan_repetitions": t_plan, "verify_session": t_verify,
-                        "setpoints": t_smooth})
+def _segment_at(segments: tuple[Segment, ...], time: float) -> Segment:
+    """The segment of the timeline a session time (s) falls in (the last at its end)."""
+    return next((g for g in segments if time < g.start + g.duration), segments[-1])
+
+
+def _replans(segments: tuple[Segment, ...], exc: VerificationError
+             ) -> dict[tuple[int, float], tuple[dict[str, float], list[dict[str, Any]]]] | None:
+    """The repetitions to re-plan, with their raised back-off, for the limits a check of
+    the whole session (or its stream) found passed; None where one cannot be backed off
+    (it falls in a rest, or the OCP has no rows for it)."""
+    groups: dict[tuple[int, float], tuple[Plan, list[Margin]]] = {}
+    for m in passed(exc.violations):
+        seg = _segment_at(segments, m.time)
+        if seg.plan is None or seg.item is None:
+            return None
+        groups.setdefault((seg.item, seg.scale), (seg.plan, []))[1].append(m)
+    out = {key: raised_backoff(plan.problem, ms, "session", plan.backoff.rounds,
+                               plan.verification.margins) for key, (plan, ms) in groups.items()}
+    return None if not out or None in out.values() else out  # type: ignore[return-value]
+
+
+def _item_error(session: SessionConfig, segments: tuple[Segment, ...],
+                exc: VerificationError) -> VerificationError:
+    """The error of a session that fails a check of the whole (or of its stream), naming
+    the item, the repetition and the time within it where the first limit is passed."""
+    times = [v["time"] for v in exc.violations if v.get("time") is not None]
+    where, seg = "", _segment_at(segments, min(times)) if times else None
+    if seg is not None and seg.item is not None:
+        where = (f"items[{seg.item}] ({session.items[seg.item].label()}, repetition"
+                 f" {seg.repetition + 1} at {100 * seg.scale:.0f} %,"
+                 f" {min(times) - seg.start:.3f} s into it): ")
+    elif seg is not None:
+        where = f"the rest from {seg.start:.3f} s to {seg.start + seg.duration:.3f} s: "
+    return type(exc)(f"{session.source}: session {session.name}: {where}{exc}",
+                     violations=exc.violations)
 
 
 def _check_joins(segments: tuple[Segment, ...], session: SessionConfig) -> None:

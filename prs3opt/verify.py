@@ -5,10 +5,10 @@ The trajectory is sampled exactly as the transcription integrates it (the piecew
 path modes), and every quantity is recomputed with the robot's numeric model
 (:meth:`Robot.evaluate`), independently of the OCP's constraint functions.
 
-Tolerance: a limit counts as violated when the value passes the bound by more than
-``RELATIVE_TOLERANCE`` times the bound's magnitude plus a small absolute tolerance of the
-quantity's unit (:data:`ABSOLUTE_TOLERANCE`). The OCP itself enforces its bounds with a
-relative back-off of 1e-4 at nodes and interval midpoints, so a correct plan passes with room.
+Every limit is judged by the one rule of :mod:`prs3opt.limits`
+(:func:`~prs3opt.limits.margin_of`): the nominal bound the user wrote, with no tolerance
+beyond floating-point rounding (:data:`prs3opt.limits.RELATIVE_TOLERANCE`, relative). The
+OCP backs off from its bounds by what this check needs (:mod:`prs3opt.plan`).
 """
 
 from __future__ import annotations
@@ -19,69 +19,22 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from prs3opt.exceptions import VerificationError
+from prs3opt.limits import AngleBounds, Margin, margin_of, nominal_bounds, slider_key
 
 if TYPE_CHECKING:
     from prs3opt.config import Limits
     from prs3opt.ocp.problem import OcpProblem
 
 __all__ = [
-    "RELATIVE_TOLERANCE",
-    "ABSOLUTE_TOLERANCE",
     "Margin",
     "DenseTrajectory",
     "Verification",
     "dense_grid",
     "sample_dense",
+    "dense_margins",
     "verify",
+    "verification_error",
 ]
-
-#: Relative tolerance of the dense check (0.2 % of the bound's magnitude).
-RELATIVE_TOLERANCE = 2e-3
-#: Absolute tolerances by unit.
-ABSOLUTE_TOLERANCE = {"N": 0.01, "m": 1e-6, "m/s": 1e-6, "m/s^2": 1e-5, "m/s^3": 1e-4,
-                      "rad": 1e-6, "rad/s": 1e-6, "m^2": 1e-9, "": 1e-6}
-
-
-@dataclass(frozen=True)
-class Margin:
-    """The smallest margin of one limit on the dense grid (positive: satisfied).
-
-    Attributes
-    ----------
-    name : str
-        The limit (``force_max``, ``slider_velocity``, ``range_of_motion_alpha_max``, ...).
-    margin : float
-        bound - value (upper bounds) or value - bound (lower bounds), in ``unit``.
-    value, bound : float
-        The value at the worst sample and the bound there.
-    time : float
-        Time of the worst sample, s.
-    index : int
-        Index of the worst sample on the dense grid.
-    unit : str
-        The unit of margin, value and bound.
-    tolerance : float
-        The allowed violation, in ``unit``.
-    """
-
-    name: str
-    margin: float
-    value: float
-    bound: float
-    time: float
-    index: int
-    unit: str
-    tolerance: float
-
-    @property
-    def violated(self) -> bool:
-        """True when the limit is passed by more than the tolerance."""
-        return not self.margin >= -self.tolerance
-
-    def to_dict(self) -> dict:
-        """A JSON-ready dict."""
-        return {"margin": self.margin, "value": self.value, "bound": self.bound,
-                "time": self.time, "unit": self.unit, "tolerance": self.tolerance}
 
 
 @dataclass(frozen=True)
@@ -153,28 +106,13 @@ def sample_dense(problem: OcpProblem, trajectory, rate: float = 1000.0) -> Dense
                            omega, force, theta, cone, root, cond, q_ref, progress)
 
 
-def _margin(name: str, values: np.ndarray, bound: np.ndarray | float, upper: bool, unit: str,
-            t: np.ndarray) -> Margin:
-    values = np.asarray(values, dtype=float)
-    bound_arr = np.broadcast_to(np.asarray(bound, dtype=float), values.shape)
-    m = bound_arr - values if upper else values - bound_arr
-    m = np.where(np.isnan(m), -np.inf, m)
-    flat = int(np.argmin(m))
-    idx = np.unravel_index(flat, m.shape)
-    b = float(bound_arr[idx])
-    tol = RELATIVE_TOLERANCE * abs(b) + ABSOLUTE_TOLERANCE[unit]
-    return Margin(name, float(m[idx]), float(values[idx]), b, float(t[idx[0]]), int(idx[0]),
-                  unit, tol)
-
-
-def _force_margins(d: DenseTrajectory, limits: Limits) -> list[Margin]:
-    lo, hi = (np.asarray(b) for b in limits.force_bounds())
+def _force_margins(d: DenseTrajectory, bounds: dict) -> list[Margin]:
     out = []
     for j in range(3):
-        if np.isfinite(hi[j]):
-            out.append(_margin(f"force_max_{j + 1}", d.F[:, j], hi[j], True, "N", d.t))
-        if np.isfinite(lo[j]):
-            out.append(_margin(f"force_min_{j + 1}", d.F[:, j], lo[j], False, "N", d.t))
+        for key in ("force_max", "force_min"):
+            b = bounds.get(key, (np.inf,) * 3)[j]
+            if np.isfinite(b):
+                out.append(margin_of(slider_key(key, j + 1), d.F[:, j], b, d.t))
     return out
 
 
@@ -191,51 +129,60 @@ def _steps(d: DenseTrajectory, lower: np.ndarray) -> np.ndarray:
     return np.vstack([q, np.zeros((1, lower.shape[1]))])
 
 
-def _rate_margins(d: DenseTrajectory, limits: Limits) -> list[Margin]:
+def _rate_margins(d: DenseTrajectory, bounds: dict) -> list[Margin]:
     out = []
-    for key, arr, lower, unit in (("slider_velocity", d.dH, d.H, "m/s"),
-                                  ("slider_acceleration", d.ddH, d.dH, "m/s^2"),
-                                  ("slider_jerk", d.dddH, d.ddH, "m/s^3")):
-        bound = getattr(limits, key)
-        if bound is not None:
+    for key, arr, lower in (("slider_velocity", d.dH, d.H),
+                            ("slider_acceleration", d.ddH, d.dH),
+                            ("slider_jerk", d.dddH, d.ddH)):
+        if key in bounds:
             # the sampled derivative and the difference quotients of the one below it
             value = np.maximum(np.abs(arr), _steps(d, lower))
-            out.append(_margin(key, value, bound, True, unit, d.t))
-    if limits.platform_speed is not None:
+            out.append(margin_of(key, value, bounds[key], d.t))
+    if "platform_speed" in bounds:
         speed = np.linalg.norm(d.omega, axis=1)
-        out.append(_margin("platform_speed", speed, limits.platform_speed, True, "rad/s", d.t))
+        out.append(margin_of("platform_speed", speed, bounds["platform_speed"], d.t))
     return out
 
 
-def _workspace_margins(d: DenseTrajectory, limits: Limits) -> list[Margin]:
-    out = [
-        _margin("stroke_min", d.H, limits.stroke_min, False, "m", d.t),
-        _margin("stroke_max", d.H, limits.stroke_max, True, "m", d.t),
-        _margin("reachability", d.root_argument, 0.0, False, "m^2", d.t),
-    ]
-    if limits.link_angle_max is not None:
-        out.append(_margin("link_angle_max", np.abs(d.theta), limits.link_angle_max, True, "rad",
-                           d.t))
-    if limits.spherical_cone is not None:
-        out.append(_margin("spherical_cone", d.cone, limits.spherical_cone, True, "rad", d.t))
-    if limits.condition_max is not None:
-        out.append(_margin("condition_max", d.condition, limits.condition_max, True, "", d.t))
-    return out
+def _workspace_margins(d: DenseTrajectory, bounds: dict) -> list[Margin]:
+    values = {"stroke_min": d.H, "stroke_max": d.H, "reachability": d.root_argument,
+              "link_angle_max": d.theta, "spherical_cone": d.cone,
+              "condition_max": d.condition}
+    return [margin_of(key, v, bounds[key], d.t) for key, v in values.items() if key in bounds]
 
 
-def _rom_margins(d: DenseTrajectory, rom) -> list[Margin]:
-    if rom is None:
-        return []
+def _rom_margins(d: DenseTrajectory, bounds: dict) -> list[Margin]:
     out = []
-    for col, name, (lo, hi) in ((1, "alpha", rom[0]), (2, "beta", rom[1])):
-        out.append(_margin(f"range_of_motion_{name}_min", d.q[:, col], lo, False, "rad", d.t))
-        out.append(_margin(f"range_of_motion_{name}_max", d.q[:, col], hi, True, "rad", d.t))
+    for col, name in ((1, "alpha"), (2, "beta")):
+        for end in ("min", "max"):
+            key = f"range_of_motion_{name}_{end}"
+            if key in bounds:
+                out.append(margin_of(key, d.q[:, col], bounds[key], d.t))
     return out
 
 
 def _rest_margins(d: DenseTrajectory) -> list[Margin]:
     ends = np.abs(np.vstack([d.dq[[0, -1]], d.ddq[[0, -1]]]))
-    return [_margin("rest_at_ends", ends.max(axis=1), 0.0, True, "", d.t[[0, -1, 0, -1]])]
+    return [margin_of("rest_at_ends", ends.max(axis=1), 0.0, d.t[[0, -1, 0, -1]])]
+
+
+def dense_margins(d: DenseTrajectory, limits: Limits,
+                  rom: AngleBounds | None = None) -> dict[str, Margin]:
+    """Every limit's smallest margin over dense samples, by the limit's report name.
+
+    Parameters
+    ----------
+    d : DenseTrajectory
+        The samples.
+    limits : Limits
+        The limits in force (their nominal bounds, :func:`prs3opt.limits.nominal_bounds`).
+    rom : tuple, optional
+        The patient's range of motion ((alpha_lo, alpha_hi), (beta_lo, beta_hi)), rad.
+    """
+    bounds = nominal_bounds(limits, rom)
+    margins = (_force_margins(d, bounds) + _rate_margins(d, bounds)
+               + _workspace_margins(d, bounds) + _rom_margins(d, bounds) + _rest_margins(d))
+    return {m.name: m for m in margins}
 
 
 def verify(problem: OcpProblem, trajectory, rate: float = 1000.0, *,
@@ -265,18 +212,19 @@ def verify(problem: OcpProblem, trajectory, rate: float = 1000.0, *,
         violated limit with its value, bound, time and excess.
     """
     d = sample_dense(problem, trajectory, rate)
-    lim = problem.limits
-    margins = (_force_margins(d, lim) + _rate_margins(d, lim) + _workspace_margins(d, lim)
-               + _rom_margins(d, problem.rom) + _rest_margins(d))
-    result = Verification(d, {m.name: m for m in margins})
-    bad = result.violations
-    if bad and raise_on_violation:
-        parts = [f"{m.name} at t = {m.time:.4g} s: {m.value:.6g} {m.unit} against"
-                 f" {m.bound:.6g} {m.unit}, beyond it by {-m.margin:.4g} {m.unit}"
-                 f" (tolerance {m.tolerance:.3g})" for m in bad]
-        raise VerificationError(
-            f"the plan fails the dense check at {rate:g} Hz and is not exported: "
-            + "; ".join(parts),
-            violations=[{"limit": m.name, **m.to_dict()} for m in bad],
-        )
+    result = Verification(d, dense_margins(d, problem.limits, problem.rom))
+    if result.violations and raise_on_violation:
+        raise verification_error(result.violations, rate)
     return result
+
+
+def verification_error(violations: list[Margin], rate: float = 1000.0,
+                       what: str = "the plan") -> VerificationError:
+    """The error of a failed dense check: one line naming every violated limit with its
+    value, bound, time, slider and excess; ``violations`` holds their records
+    (:meth:`Margin.violation <prs3opt.limits.Margin.violation>`)."""
+    return VerificationError(
+        f"{what} fails the dense check at {rate:g} Hz and is not exported: "
+        + "; ".join(m.describe() for m in violations),
+        violations=[m.violation() for m in violations],
+    )

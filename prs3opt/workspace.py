@@ -108,7 +108,7 @@ def workspace_map(robot: Robot, z: float = 0.0, *, extent: float = 0.8, points: 
     q = np.column_stack([np.full(aa.size, z), aa.ravel(), bb.ravel()])
     margins = robot.workspace_margins(q, lim)
     ok = _feasible(robot, q, lim).reshape(aa.shape)
-    scale = {"root_argument": robot.config.geometry.link_length ** 2, "stroke_min": 1.0,
+    scale = {"reachability": robot.config.geometry.link_length ** 2, "stroke_min": 1.0,
              "stroke_max": 1.0, "link_angle_max": 1.0, "spherical_cone": 1.0,
              "condition_max": lim.condition_max or 1.0}
     margin = np.min([m / scale[k] for k, m in margins.items()], axis=0).reshape(aa.shape)

@@ -14,6 +14,7 @@ import pytest
 from conftest import E_R, PAPER, U_T, bodies, d_dt, random_poses
 
 from prs3opt.exceptions import KinematicsError, WorkspaceError
+from prs3opt.limits import LIMITS
 
 N_POSES = 1200
 
@@ -265,7 +266,7 @@ def _reference_margins(robot, q, limits):
         jac[:, :, j] = (bodies(robot, q + e)["H"] - bodies(robot, q - e)["H"]) / 2e-6
     s = np.linalg.svd(jac, compute_uv=False)
     return {
-        "root_argument": arg.min(axis=1),
+        "reachability": arg.min(axis=1),
         "stroke_min": (h - limits.stroke_min).min(axis=1),
         "stroke_max": (limits.stroke_max - h).min(axis=1),
         "link_angle_max": limits.link_angle_max - theta.max(axis=1),
@@ -315,14 +316,10 @@ def test_margins_match_the_reference(robot, rng):
         np.testing.assert_allclose(got[key], value, rtol=1e-6, atol=1e-9, err_msg=key)
 
 
-# Each condition triggered on its own, by tightening one limit just past a chosen pose.
-TIGHTEN = {
-    "stroke_max": "slider above stroke_max",
-    "stroke_min": "slider below stroke_min",
-    "link_angle_max": "link_angle_max",
-    "spherical_cone": "spherical_cone",
-    "condition_max": "condition_max",
-}
+# Each condition triggered on its own, by tightening one limit just past a chosen pose; the
+# message names it in the limits table's words.
+TIGHTEN = {k: LIMITS[k].words for k in ("stroke_max", "stroke_min", "link_angle_max",
+                                         "spherical_cone", "condition_max")}
 
 
 @pytest.mark.parametrize("condition", list(TIGHTEN))

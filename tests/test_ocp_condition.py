@@ -17,6 +17,7 @@ from conftest import robot_without
 import prs3opt.ocp as ocp
 from prs3opt.exceptions import InfeasiblePlan
 from prs3opt.exercise import PlanningExercise
+from prs3opt.limits import backed_off
 from prs3opt.ocp import condition, screening
 from prs3opt.plan import build_problem, plan_exercise
 
@@ -143,10 +144,13 @@ def test_default_limit_is_screened_out_with_its_true_margin(robot, free) -> None
     report = free.report()
     assert "condition_max" not in report["constraint_blocks"]
     margin = report["screened_out"]["condition_max"]
-    # the margin is the condition number's own at the nodes, (20 - cond) / 20
+    # the margin is the condition number's own at the nodes, (c - cond) / c, against the
+    # OCP's bound: the limit 20 backed off
+    c = backed_off("condition_max", 20.0, free.problem.backoff_of("condition_max"))
+    assert c < 20.0
     nodes = free.solution.trajectory.sample(np.linspace(0.0, free.duration,
                                                         free.problem.options.intervals + 1))[0]
-    assert margin == pytest.approx((20.0 - _svd_condition(robot, nodes).max()) / 20.0, rel=1e-9)
+    assert margin == pytest.approx((c - _svd_condition(robot, nodes).max()) / c, rel=1e-9)
     assert margin > ocp.SCREEN_SOLUTION
     dropped = plan_exercise(_exercise({"condition_max": None}), robot=robot)
     assert "condition_max" not in dropped.solution.screened

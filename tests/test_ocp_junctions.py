@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import prs3opt.plan as plan_module
 from prs3opt import ocp
 from prs3opt.exceptions import VerificationError
 from prs3opt.exercise import PlanningExercise
@@ -92,8 +93,10 @@ def test_junction_rows_are_the_one_sided_jerks(robot) -> None:
 def test_time_optimal_checks_the_jerk_where_two_ramps_meet(robot, monkeypatch) -> None:
     ex = _exercise({"type": "sequence", "parts": [UP, DOWN]})
     # without refinement sigma passes the junction too fast: the jerk jumps past its limit
+    # (with one solve: no back-off round to absorb it)
     with monkeypatch.context() as m:
         m.setattr(solve, "MAX_REFINEMENTS", 0)
+        m.setattr(plan_module, "BACKOFF_ROUNDS", 1)
         with pytest.raises(VerificationError, match="slider_jerk"):
             plan_exercise(ex, robot=robot)
     plan = plan_exercise(ex, robot=robot)

@@ -252,5 +252,8 @@ def test_safe_stop_leaving_the_stroke_is_reported(robot, plan):
     sp = smooth_setpoints(robot, m.t, s.H, s.dH, s.ddH, limits=limits, seed=m.q[0])
     safe_stop_envelope(sp)  # with the stream's own limits the stop fits
     gentle = limits.merged({"slider_acceleration": 0.3, "slider_jerk": 3.0})
-    with pytest.raises(VerificationError, match="leaves the stroke"):
+    with pytest.raises(VerificationError, match="safe stop would leave the stroke") as info:
         safe_stop_envelope(sp, gentle)
+    (v,) = info.value.violations
+    assert v["limit"] == "safe_stop_stroke_max" and v["bound"] == limits.stroke_max
+    assert v["excess"] > 0 and v["value"] == pytest.approx(v["bound"] + v["excess"])

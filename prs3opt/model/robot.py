@@ -10,6 +10,8 @@ import numpy as np
 
 from prs3opt.config import Limits, RobotConfig, load_robot_config
 from prs3opt.exceptions import KinematicsError, Prs3Error, WorkspaceError
+from prs3opt.limits import nominal_bounds
+from prs3opt.limits import spec as limit_spec
 from prs3opt.model.cache import compiled_functions
 from prs3opt.model.dynamics import LOAD_SIZE
 from prs3opt.model.load import Load
@@ -299,30 +301,43 @@ class Robot:
         return kin[:, 0], pot[:, 0], pext[:, 0]
 
     # ------------------------------------------------------------------ workspace
-    def workspace_margins(self, q, limits: Limits | None = None) -> dict[str, np.ndarray]:
-        """Margin of every workspace condition at each pose (positive: satisfied), (N,) each.
+    def workspace_values(self, q) -> dict[str, np.ndarray]:
+        """The quantity every workspace limit bounds at each pose, by the limit's key
+        (:data:`prs3opt.limits.LIMITS`), (N, 3) per leg or (N,).
 
-        Keys: ``root_argument`` (m^2), ``stroke_min``/``stroke_max`` (m), ``link_angle_max``
-        (rad), ``spherical_cone`` (rad), ``condition_max`` (dimensionless). Dropped limits
-        are left out.
+        Keys: ``stroke_min`` and ``stroke_max`` (H, m), ``reachability`` (L^2 - (R - rho)^2,
+        m^2), ``link_angle_max`` (theta, rad, signed: the limit bounds its magnitude),
+        ``spherical_cone`` (rad) and ``condition_max`` (cond(dH/dq), (N,)).
         """
-        lim = limits or self.limits
         q = _rows(q, 3)
         k = self.inverse_kinematics(q[:, 0], q[:, 1], q[:, 2])
-        out = {"root_argument": k.root_argument.min(axis=1)}
-        with np.errstate(invalid="ignore"):
-            out["stroke_min"] = np.nan_to_num((k.H - lim.stroke_min).min(axis=1), nan=-np.inf)
-            out["stroke_max"] = np.nan_to_num((lim.stroke_max - k.H).min(axis=1), nan=-np.inf)
-            if lim.link_angle_max is not None:
-                out["link_angle_max"] = lim.link_angle_max - np.abs(k.theta).max(axis=1)
-            if lim.spherical_cone is not None:
-                out["spherical_cone"] = lim.spherical_cone - k.cone.max(axis=1)
-            if lim.condition_max is not None:
-                out["condition_max"] = lim.condition_max - self.condition_number(k.jacobian)
-        return {key: np.nan_to_num(v, nan=-np.inf) for key, v in out.items()}
+        return {"stroke_min": k.H, "stroke_max": k.H, "reachability": k.root_argument,
+                "link_angle_max": k.theta, "spherical_cone": k.cone,
+                "condition_max": self.condition_number(k.jacobian)}
+
+    def workspace_margins(self, q, limits: Limits | None = None) -> dict[str, np.ndarray]:
+        """Margin of every workspace limit at each pose (positive: met), (N,) each: the
+        smallest over the legs of :meth:`LimitSpec.margin <prs3opt.limits.LimitSpec.margin>`
+        of :meth:`workspace_values` against the limit's nominal bound.
+
+        Keys: ``reachability`` (m^2), ``stroke_min``/``stroke_max`` (m), ``link_angle_max``
+        (rad), ``spherical_cone`` (rad), ``condition_max`` (dimensionless). Dropped limits
+        are left out; NaN (an unreachable pose) is -inf.
+        """
+        bounds = nominal_bounds(limits or self.limits)
+        out = {}
+        for key, v in self.workspace_values(q).items():
+            if key not in bounds:
+                continue
+            s = limit_spec(key)
+            with np.errstate(invalid="ignore"):
+                m = s.margin(np.abs(v) if s.symmetric else v, bounds[key])
+            m = m.min(axis=1) if m.ndim == 2 else m
+            out[key] = np.where(np.isnan(m), -np.inf, m)
+        return out
 
     def check_workspace(self, t, q, limits: Limits | None = None) -> None:
-        """Raise WorkspaceError at the first sample where a workspace condition fails.
+        """Raise WorkspaceError at the first sample where a workspace limit fails.
 
         Parameters
         ----------
@@ -330,6 +345,12 @@ class Robot:
             Times of the samples, s.
         q : array_like, shape (N, 3)
             Poses (z, alpha, beta).
+
+        Raises
+        ------
+        WorkspaceError
+            Naming the sample, its time and pose, the limit (its key and words, from
+            :data:`prs3opt.limits.LIMITS`) and by how much it fails.
         """
         q = _rows(q, 3)
         t = np.asarray(t, dtype=float).reshape(-1)
@@ -341,21 +362,13 @@ class Robot:
                 first, which = int(bad[0]), key
         if first is None:
             return
-        units = {"root_argument": "m^2", "stroke_min": "m", "stroke_max": "m",
-                 "link_angle_max": "rad", "spherical_cone": "rad", "condition_max": ""}
-        names = {
-            "root_argument": "pose unreachable (L^2 - (R - rho)^2 < 0, the link cannot reach)",
-            "stroke_min": "slider below stroke_min",
-            "stroke_max": "slider above stroke_max",
-            "link_angle_max": "link angle beyond link_angle_max",
-            "spherical_cone": "spherical joint beyond spherical_cone",
-            "condition_max": "condition number of dH/dq beyond condition_max",
-        }
+        s = limit_spec(which)
         excess = -float(margins[which][first])
         z, a, b = q[first]
         raise WorkspaceError(
             f"sample {first} (t = {t[first]:.6g} s, z = {z:.6g} m, alpha = {a:.6g} rad,"
-            f" beta = {b:.6g} rad): {names[which]}, by {excess:.4g} {units[which]}".rstrip(),
+            f" beta = {b:.6g} rad): {s.words} ({which}, {s.quantity}) fails by"
+            f" {excess:.4g} {s.unit}".rstrip(),
             index=first, time=float(t[first]), condition=which, excess=excess,
         )
 

@@ -25,12 +25,12 @@ module (``prs3opt.ocp.screening.SCREEN_GUESS``), not here.
 from prs3opt.ocp.feasibility import check_feasibility
 from prs3opt.ocp.problem import OcpProblem, hessian_mode, load_function, time_invariant_load
 from prs3opt.ocp.rows import (
-    BACKOFF,
     INSIDE,
     TABLE_STEP,
     RowBlock,
     all_blocks,
     aux_layout,
+    backed_off_bounds,
     block_bounds,
     block_limit,
     blocks_in_force,
@@ -72,7 +72,6 @@ __all__ = [
     "PathTrajectory",
     "TRANSCRIPTIONS",
     "RowBlock",
-    "BACKOFF",
     "INSIDE",
     "TABLE_STEP",
     "SCREEN_GUESS",
@@ -83,6 +82,7 @@ __all__ = [
     "MAX_REFINEMENTS",
     "all_blocks",
     "aux_layout",
+    "backed_off_bounds",
     "block_bounds",
     "block_limit",
     "block_margins",

@@ -22,7 +22,7 @@ __all__ = ["check_feasibility"]
 
 
 _WORKSPACE_NAMES = {
-    "root_argument": ("reachability", "the link cannot reach the platform joint", "m^2"),
+    "reachability": ("reachability", "the link cannot reach the platform joint", "m^2"),
     "stroke_min": ("stroke_min", "a slider would go below stroke_min", "m"),
     "stroke_max": ("stroke_max", "a slider would go above stroke_max", "m"),
     "link_angle_max": ("link_angle_max", "a link angle would pass link_angle_max", "rad"),
@@ -86,8 +86,8 @@ def _check_workspace(problem: OcpProblem, t: np.ndarray, q: np.ndarray) -> None:
         if bad.size:
             i = int(bad[0])
             limit, what, unit = _WORKSPACE_NAMES[key]
-            bound = 0.0 if key == "root_argument" else float(getattr(problem.limits, key))
-            value = bound - float(m[i]) if key != "root_argument" else float(m[i])
+            bound = 0.0 if key == "reachability" else float(getattr(problem.limits, key))
+            value = bound - float(m[i]) if key != "reachability" else float(m[i])
             if key == "stroke_min":
                 value = bound + float(m[i])
             _raise_at(limit, what, t, q, i, value, bound, -float(m[i]), unit)

@@ -20,12 +20,14 @@ solves it. The three modes:
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import casadi as ca
 
 from prs3opt.exercise import MODES, OcpOptions
+from prs3opt.limits import DEFAULT_BACKOFF
 
 if TYPE_CHECKING:
     from prs3opt.config import Limits
@@ -61,6 +63,11 @@ class OcpProblem:
         Intervals, weights, solver options.
     key : str
         A text that identifies the problem's structure (for reusing a built solver).
+    backoff : mapping of str to float
+        The relative back-off of each limit's bound in the NLP, by the limit's key
+        (:func:`prs3opt.limits.backed_off`); a limit left out has
+        :data:`~prs3opt.limits.DEFAULT_BACKOFF`. The bounds are parameters of the NLP, so a
+        changed back-off reuses the built solver (the key leaves it out).
     """
 
     robot: Robot
@@ -73,6 +80,7 @@ class OcpProblem:
     damping: tuple[float, float] = (0.0, 0.0)
     options: OcpOptions = field(default_factory=OcpOptions)
     key: str = ""
+    backoff: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -85,6 +93,10 @@ class OcpProblem:
         elif given and (tuple(self.stiffness), tuple(self.damping)) != (
                 tuple(self.load.stiffness), tuple(self.load.damping)):
             raise ValueError("the ankle's stiffness and damping are given twice, differently")
+
+    def backoff_of(self, key: str) -> float:
+        """The relative back-off of one limit's bound (a key of :data:`prs3opt.limits.LIMITS`)."""
+        return float(self.backoff.get(key, DEFAULT_BACKOFF))
 
     @property
     def is_path_mode(self) -> bool:

@@ -12,6 +12,12 @@ In ``track`` the condition-number limit is a block too, with one auxiliary varia
 point appended after the trajectory's variables (:mod:`prs3opt.ocp.condition`). Every limit
 value is a parameter of the NLP (:func:`block_bounds`), so re-planning with changed limits
 reuses the built solver.
+
+The bounds are the limits' nominal bounds (:func:`prs3opt.limits.nominal_bounds`), each
+backed off inwards by the problem's back-off for that limit
+(:attr:`OcpProblem.backoff <prs3opt.ocp.problem.OcpProblem.backoff>`,
+:func:`prs3opt.limits.backed_off`), so that the plan meets the nominal bound between the
+check points too, on the dense check's grid.
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
+from prs3opt.limits import backed_off, nominal_bounds, spec
 from prs3opt.model.cache import cache_dir, find_compiler
 from prs3opt.ocp import condition
 from prs3opt.ocp.problem import hessian_mode, load_function, time_invariant_load
@@ -38,7 +45,6 @@ if TYPE_CHECKING:
     from prs3opt.reference import Reference
 
 __all__ = [
-    "BACKOFF",
     "CACHE_SIZE",
     "INSIDE",
     "TABLE_STEP",
@@ -46,6 +52,7 @@ __all__ = [
     "all_blocks",
     "block_bounds",
     "block_limit",
+    "backed_off_bounds",
     "blocks_in_force",
     "pointwise_joint",
     "path_map",
@@ -60,8 +67,6 @@ __all__ = [
     "aux_layout",
 ]
 
-#: Relative back-off of the OCP's bounds (the dense check tolerates more, see verify.py).
-BACKOFF = 1e-4
 #: How many problems' evaluators (and, in :mod:`prs3opt.ocp.solve`, built NLPs) are kept.
 CACHE_SIZE = 8
 
@@ -73,7 +78,8 @@ class RowBlock:
     Attributes
     ----------
     name : str
-        The limit's key (``force``, ``slider_velocity``, ..., ``range_of_motion``).
+        The block's name: the limit's key (``slider_velocity``, ``reachability``), or the
+        family of the limits it holds (``force``, ``stroke``, ``range_of_motion``).
     size : int
         Rows per grid point.
     motion : bool
@@ -94,13 +100,24 @@ class RowBlock:
     motion: bool
     aux: int = 0
 
+    @property
+    def limits(self) -> tuple[str, ...]:
+        """The keys of the limits the block holds (:data:`prs3opt.limits.LIMITS`)."""
+        return _BLOCK_LIMITS.get(self.name, (self.name,))
+
+
+_BLOCK_LIMITS = {
+    "force": ("force_min", "force_max"), "stroke": ("stroke_min", "stroke_max"),
+    "range_of_motion": ("range_of_motion_alpha_min", "range_of_motion_alpha_max",
+                        "range_of_motion_beta_min", "range_of_motion_beta_max"),
+}
 
 _JOINT_BLOCKS = (
     RowBlock("force", 3, True), RowBlock("slider_velocity", 3, True),
     RowBlock("slider_acceleration", 3, True), RowBlock("slider_jerk", 3, True),
     RowBlock("platform_speed", 1, True), RowBlock("stroke", 3, False),
     RowBlock("link_angle_max", 3, False), RowBlock("spherical_cone", 3, False),
-    RowBlock("root_argument", 3, False), RowBlock("range_of_motion", 2, False),
+    RowBlock("reachability", 3, False), RowBlock("range_of_motion", 2, False),
     RowBlock("condition_max", condition.ROWS, False, aux=1),
 )
 #: The path modes keep the reference's poses (checked before the solve): motion rows only.
@@ -112,55 +129,82 @@ def all_blocks(problem: OcpProblem) -> tuple[RowBlock, ...]:
     return _PATH_BLOCKS if problem.is_path_mode else _JOINT_BLOCKS
 
 
-def _inf3(v: float | None) -> tuple[float, float]:
-    return (-np.inf, np.inf) if v is None else (-float(v), float(v))
+def backed_off_bounds(problem: OcpProblem) -> dict[str, Any]:
+    """The bound the OCP imposes for every limit in force, by key: the nominal bound
+    (:func:`prs3opt.limits.nominal_bounds`) backed off by the problem's back-off for it
+    (:meth:`OcpProblem.backoff_of <prs3opt.ocp.problem.OcpProblem.backoff_of>`).
+
+    In ``track`` a pose-only limit is backed off no further than the plan's fixed start and
+    end poses allow (the reference's, which the diagnosis has found within the nominal
+    bound): a reference that starts or ends on a limit stays plannable; per slider there.
+    """
+    out = {key: backed_off(key, bound, problem.backoff_of(key))
+           for key, bound in nominal_bounds(problem.limits, problem.rom).items()}
+    if not problem.is_path_mode:
+        for key, end in _end_values(problem).items():
+            if key in out:
+                out[key] = np.maximum(out[key], end) if spec(key).upper else np.minimum(
+                    out[key], end)
+    return out
+
+
+def _end_values(problem: OcpProblem) -> dict[str, np.ndarray]:
+    """The pose-only quantities at the reference's start and end poses, where a ``track``
+    plan is held: the larger of the two for an upper bound, the smaller for a lower one
+    (per slider where the quantity has one value per slider)."""
+    ref = problem.reference
+    q = np.vstack([ref.start, ref.end])
+    values = dict(problem.robot.workspace_values(q))
+    for col, axis in ((1, "alpha"), (2, "beta")):
+        values[f"range_of_motion_{axis}_min"] = values[f"range_of_motion_{axis}_max"] = q[:, col]
+    out = {}
+    for key, v in values.items():
+        s = spec(key)
+        v = np.abs(v) if s.symmetric else v
+        out[key] = v.max(axis=0) if s.upper else v.min(axis=0)
+    return out
+
+
+def _symmetric(bounds: dict[str, Any], key: str, n: int) -> tuple[np.ndarray, np.ndarray]:
+    b = bounds.get(key, np.inf)
+    return np.full(n, -b), np.full(n, b)
 
 
 def block_bounds(problem: OcpProblem, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper bounds of one block's rows (inf where a limit is dropped).
-
-    The actuator and rate limits are backed off by :data:`BACKOFF` (relative); the
-    pose-only limits are used as they are.
-    """
-    lim = problem.limits
-    shrink = 1.0 - BACKOFF
+    """Lower and upper bounds of one block's rows (inf where a limit is dropped): the
+    limits' bounds backed off (:func:`backed_off_bounds`)."""
+    b = backed_off_bounds(problem)
     if name == "force":
-        f_lo, f_hi = (np.asarray(b, dtype=float) for b in lim.force_bounds())
-        both = np.isfinite(f_lo) & np.isfinite(f_hi)
-        mid = np.where(both, 0.5 * (np.where(both, f_lo, 0.0) + np.where(both, f_hi, 0.0)),
-                       0.0)
-        return mid + (f_lo - mid) * shrink, mid + (f_hi - mid) * shrink
-    if name in ("slider_velocity", "slider_acceleration", "slider_jerk"):
-        a, b = _inf3(getattr(lim, name))
-        return np.full(3, a * shrink), np.full(3, b * shrink)
+        lo = np.asarray(b.get("force_min", (-np.inf,) * 3), dtype=float)
+        hi = np.asarray(b.get("force_max", (np.inf,) * 3), dtype=float)
+        mid = np.where(lo > hi, 0.5 * (lo + hi), 0.0)  # a back-off wider than the range
+        return np.where(lo > hi, mid, lo), np.where(lo > hi, mid, hi)
+    if name in ("slider_velocity", "slider_acceleration", "slider_jerk", "link_angle_max"):
+        return _symmetric(b, name, 3)
     if name == "platform_speed":
-        w = lim.platform_speed
-        return np.array([-np.inf]), np.array([np.inf if w is None else (w * shrink) ** 2])
+        return np.array([-np.inf]), np.array([b.get("platform_speed", np.inf) ** 2])
     if name == "stroke":
-        return np.full(3, lim.stroke_min), np.full(3, lim.stroke_max)
-    if name == "link_angle_max":
-        a, b = _inf3(lim.link_angle_max)
-        return np.full(3, a), np.full(3, b)
+        return np.full(3, b["stroke_min"]), np.full(3, b["stroke_max"])
     if name == "spherical_cone":
-        cone = np.inf if lim.spherical_cone is None else lim.spherical_cone
-        return np.full(3, -np.inf), np.full(3, cone)
-    if name == "root_argument":
-        return np.zeros(3), np.full(3, np.inf)
+        return np.full(3, -np.inf), np.full(3, b.get("spherical_cone", np.inf))
+    if name == "reachability":
+        return np.full(3, b["reachability"]), np.full(3, np.inf)
     if name == "range_of_motion":
-        rom = problem.rom or ((-np.inf, np.inf), (-np.inf, np.inf))
-        return np.array([rom[0][0], rom[1][0]]), np.array([rom[0][1], rom[1][1]])
+        keys = _BLOCK_LIMITS[name]
+        lo = [b.get(keys[0], -np.inf), b.get(keys[2], -np.inf)]
+        hi = [b.get(keys[1], np.inf), b.get(keys[3], np.inf)]
+        return np.array(lo), np.array(hi)
     if name == "condition_max":
-        lo = -np.inf if lim.condition_max is None else 0.0
+        lo = 0.0 if "condition_max" in b else -np.inf
         return np.full(condition.ROWS, lo), np.full(condition.ROWS, np.inf)
     raise KeyError(name)
 
 
 def block_limit(problem: OcpProblem, name: str) -> float:
     """The limit value a block with auxiliary variables takes as an input (see
-    :class:`RowBlock`): ``condition_max``, dimensionless, used as it is (no back-off, as
-    the other pose-only limits)."""
+    :class:`RowBlock`): ``condition_max``, dimensionless, backed off as every bound."""
     if name == "condition_max" and problem.limits.condition_max is not None:
-        return float(problem.limits.condition_max)
+        return float(backed_off_bounds(problem)["condition_max"])
     raise KeyError(name)
 
 
@@ -182,7 +226,7 @@ def pointwise_joint(problem: OcpProblem, q: Any, dq: Any, ddq: Any, dddq: Any,
     if not problem.is_path_mode:
         kin = robot.function("kinematics")(q)
         rows.update(stroke=kin[3], link_angle_max=kin[4], spherical_cone=kin[6],
-                    root_argument=kin[5], range_of_motion=q[1:3])
+                    reachability=kin[5], range_of_motion=q[1:3])
     return rows
 
 

@@ -23,7 +23,6 @@ from prs3opt.ocp.rows import (
     evaluators,
     grid_states,
 )
-from prs3opt.verify import RELATIVE_TOLERANCE
 
 if TYPE_CHECKING:
     from prs3opt.ocp.problem import OcpProblem
@@ -34,6 +33,7 @@ __all__ = [
     "SCREEN_SOLUTION",
     "REFINE_SAMPLES",
     "REFINE_FRACTION",
+    "REFINE_TOLERANCE",
     "REFINE_SPACING",
     "block_margins",
     "relative_margin",
@@ -100,9 +100,13 @@ def relative_margin(g: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
 #: Samples per interval of the check for rows that bulge past their bounds between the
 #: check points after a solve (see :func:`bulges`).
 REFINE_SAMPLES = 32
-#: A check point joins where a row passes its bound between check points by more than this
-#: fraction of the dense check's relative tolerance.
+#: A check point joins where a row passes its (backed-off) bound between check points by
+#: more than this fraction of :data:`REFINE_TOLERANCE` times the bound's magnitude; smaller
+#: excesses are left to the back-off (:mod:`prs3opt.plan`).
 REFINE_FRACTION = 0.5
+#: The relative excess the refinement is measured against (the dense check's tolerance
+#: before the nominal limit became the limit).
+REFINE_TOLERANCE = 2e-3
 #: Largest spacing of those samples in the B-spline transcription's path modes, s (half
 #: the dense check's 1 ms: its rows peak sharply where sigma's rates change fast).
 REFINE_SPACING = 5e-4
@@ -121,12 +125,12 @@ def bulges(problem: OcpProblem, name: str, g: np.ndarray, samples: int) -> list[
     -------
     list of (int, float)
         (interval, fraction) where the excess peaks, one per interval whose excess passes
-        :data:`REFINE_FRACTION` x the dense relative tolerance x the bound's magnitude.
+        :data:`REFINE_FRACTION` x :data:`REFINE_TOLERANCE` x the bound's magnitude.
     """
     lo, hi = block_bounds(problem, name)
     both = np.r_[lo, hi]
     mag = np.nanmax(np.abs(np.where(np.isfinite(both), both, np.nan)))
-    tol = REFINE_FRACTION * RELATIVE_TOLERANCE * mag
+    tol = REFINE_FRACTION * REFINE_TOLERANCE * mag
     frac = np.linspace(0.0, 1.0, samples + 1)
     excess = np.maximum(g - hi[:, None], lo[:, None] - g).max(axis=0).reshape(-1, frac.size)
     return [(int(i), float(frac[int(np.argmax(excess[i]))]))

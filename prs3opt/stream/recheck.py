@@ -4,19 +4,21 @@
 plan it came from: the stroke (on the samples and between them with a rigorous jerk bound,
 :func:`stroke_envelope`), the slider limits, forward kinematics of every setpoint, workspace
 margins, platform speed, the actuator forces from inverse dynamics with the patient load, and
-the drive thrust, with the tolerances of the plan's dense verification (:mod:`prs3opt.verify`).
+the drive thrust. Each limit is judged as the plan's dense verification judges it: its key,
+bound, sense and tolerance come from :mod:`prs3opt.limits` (:func:`~prs3opt.limits.margin_of`),
+so that the stream and the plan agree on what a limit is, while the quantities are computed
+independently, from the stream's own samples.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from prs3opt.drive import drive_thrust
-from prs3opt.verify import ABSOLUTE_TOLERANCE, RELATIVE_TOLERANCE
+from prs3opt.limits import AngleBounds, Margin, margin_of, nominal_bounds, slider_key
 
 if TYPE_CHECKING:
     from prs3opt.config import Limits
@@ -51,10 +53,6 @@ def stroke_envelope(H: np.ndarray, dH: np.ndarray, ddH: np.ndarray, jerk: float,
     return lo - slack, hi + slack
 
 
-#: ((alpha_lo, alpha_hi), (beta_lo, beta_hi)), rad.
-AngleBounds = tuple[tuple[float, float], tuple[float, float]]
-
-
 @dataclass(frozen=True)
 class StreamCheck:
     """The dense re-check of a setpoint stream.
@@ -68,11 +66,9 @@ class StreamCheck:
         Actuator forces on the sliders from inverse dynamics with the load, N.
     thrust : numpy.ndarray, shape (N, 3)
         Feedforward drive thrust F + m_r ddH + b dH + F_c s(dH) (:mod:`prs3opt.drive`), N.
-    margins : dict of str to float
-        Smallest margin of every limit over the stream (positive: satisfied), in the
-        limit's unit.
-    violations : list of dict
-        One entry per violated limit: limit, sample, time, slider, value, bound, excess.
+    margins : dict of str to Margin
+        Smallest margin of every limit over the stream (positive: met), by the limit's
+        report name (:mod:`prs3opt.limits`).
     """
 
     q: np.ndarray
@@ -80,8 +76,12 @@ class StreamCheck:
     ddq: np.ndarray
     F: np.ndarray
     thrust: np.ndarray
-    margins: dict[str, float]
-    violations: list[dict[str, Any]]
+    margins: dict[str, Margin]
+
+    @property
+    def violations(self) -> list[Margin]:
+        """The limits passed by more than floating-point rounding."""
+        return [m for m in self.margins.values() if m.violated]
 
     @property
     def ok(self) -> bool:
@@ -89,52 +89,29 @@ class StreamCheck:
         return not self.violations
 
 
-def _record(margins: dict, violations: list, name: str, margin: np.ndarray, t: np.ndarray,
-            value: np.ndarray, bound: float | np.ndarray, unit: str) -> None:
-    """Store the smallest margin of one limit and, beyond the tolerance, a violation entry.
-
-    The tolerance is the plan's dense verification's (:mod:`prs3opt.verify`): a relative
-    part of the bound's magnitude plus an absolute part by unit, so that a plan accepted
-    there is judged by the same rule here.
-    """
-    m = np.asarray(margin, dtype=float)
-    m2 = m.reshape(m.shape[0], -1)
-    margins[name] = float(np.nanmin(m2)) if np.isfinite(m2).any() else -math.inf
-    bmax = np.abs(np.asarray(bound, dtype=float))
-    tol = RELATIVE_TOLERANCE * (float(bmax.max()) if bmax.size else 0.0)
-    tol += ABSOLUTE_TOLERANCE.get(unit, 0.0)
-    bad = ~(m2 >= -tol)
-    if bad.any():
-        i, j = (int(x) for x in np.argwhere(bad)[0])
-        val = np.asarray(value, dtype=float).reshape(m2.shape[0], -1)
-        b = np.broadcast_to(np.asarray(bound, dtype=float), m2.shape[1:])
-        violations.append({
-            "limit": name, "sample": i, "time": float(t[min(i, t.size - 1)]),
-            "slider": j + 1 if m2.shape[1] == 3 else None,
-            "value": float(val[i, j]), "bound": float(b[j]) if b.ndim else float(b),
-            "excess": float(-m2[i, j]), "unit": unit, "count": int(bad.any(axis=1).sum()),
-        })
+def _kinematic_margins(t: np.ndarray, H: np.ndarray, dH: np.ndarray, ddH: np.ndarray,
+                       dddH: np.ndarray, bounds: dict[str, Any], jerk: float,
+                       dt: float) -> list[Margin]:
+    lo, hi = stroke_envelope(H, dH, ddH, jerk, dt)
+    out = [margin_of("stroke_min", H, bounds["stroke_min"], t),
+           margin_of("stroke_max", H, bounds["stroke_max"], t),
+           margin_of("stroke_min_between_samples", lo, bounds["stroke_min"], t),
+           margin_of("stroke_max_between_samples", hi, bounds["stroke_max"], t)]
+    for key, val in (("slider_velocity", dH), ("slider_acceleration", ddH),
+                     ("slider_jerk", dddH)):
+        if key in bounds:
+            out.append(margin_of(key, val, bounds[key], t))
+    return out
 
 
-def _kinematic_margins(margins: dict, violations: list, t: np.ndarray, H: np.ndarray,
-                       dH: np.ndarray, ddH: np.ndarray, dddH: np.ndarray, limits: Limits,
-                       dt: float) -> None:
-    lo, hi = stroke_envelope(H, dH, ddH, limits.slider_jerk or 0.0, dt)
-    _record(margins, violations, "stroke_min", H - limits.stroke_min, t, H,
-            limits.stroke_min, "m")
-    _record(margins, violations, "stroke_max", limits.stroke_max - H, t, H,
-            limits.stroke_max, "m")
-    _record(margins, violations, "stroke_min_between_samples", lo - limits.stroke_min, t, lo,
-            limits.stroke_min, "m")
-    _record(margins, violations, "stroke_max_between_samples", limits.stroke_max - hi, t, hi,
-            limits.stroke_max, "m")
-    for name, val, bound, unit in (
-        ("slider_velocity", dH, limits.slider_velocity, "m/s"),
-        ("slider_acceleration", ddH, limits.slider_acceleration, "m/s^2"),
-        ("slider_jerk", dddH, limits.slider_jerk, "m/s^3"),
-    ):
-        if bound is not None:
-            _record(margins, violations, name, bound - np.abs(val), t, val, bound, unit)
+def _force_margins(t: np.ndarray, force: np.ndarray, bounds: dict[str, Any]) -> list[Margin]:
+    out = []
+    for j in range(3):
+        for key in ("force_max", "force_min"):
+            b = bounds.get(key, (np.inf,) * 3)[j]
+            if np.isfinite(b):
+                out.append(margin_of(slider_key(key, j + 1), force[:, j], b, t))
+    return out
 
 
 def _platform_motion(robot: Robot, q: np.ndarray, dH: np.ndarray, ddH: np.ndarray
@@ -192,39 +169,29 @@ def recheck_stream(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
     t = np.asarray(t, dtype=float).reshape(-1)
     dt = float(t[1] - t[0]) if t.size > 1 else 1.0
     dddH = cycle_jerk(ddH, dt)
-    margins: dict[str, float] = {}
-    violations: list[dict[str, Any]] = []
-    _kinematic_margins(margins, violations, t, H, dH, ddH, dddH, lim, dt)
+    bounds = nominal_bounds(lim, angle_bounds)
+    margins = _kinematic_margins(t, H, dH, ddH, dddH, bounds, lim.slider_jerk or 0.0, dt)
     fk = robot.forward_kinematics(H, seed=seed, mode="previous")
     q = fk.q
-    units = {"root_argument": "m^2", "link_angle_max": "rad", "spherical_cone": "rad",
-             "condition_max": ""}
-    for key, m in robot.workspace_margins(q, lim).items():
-        if key not in ("stroke_min", "stroke_max"):
-            bound = 0.0 if key == "root_argument" else float(getattr(lim, key))
-            _record(margins, violations, key, m, t, bound - m, bound, units[key])
-    if angle_bounds is not None:
-        for col, name, (lo_a, hi_a) in ((1, "alpha", angle_bounds[0]),
-                                        (2, "beta", angle_bounds[1])):
-            _record(margins, violations, f"range_of_motion_{name}_max", hi_a - q[:, col], t,
-                    q[:, col], hi_a, "rad")
-            _record(margins, violations, f"range_of_motion_{name}_min", q[:, col] - lo_a, t,
-                    q[:, col], lo_a, "rad")
+    for key, v in robot.workspace_values(q).items():
+        if key in bounds and key not in ("stroke_min", "stroke_max"):
+            margins.append(margin_of(key, v, bounds[key], t))
+    for col, axis in ((1, "alpha"), (2, "beta")):
+        for end in ("min", "max"):
+            key = f"range_of_motion_{axis}_{end}"
+            if key in bounds:
+                margins.append(margin_of(key, q[:, col], bounds[key], t))
     dq, ddq, omega = _platform_motion(robot, q, dH, ddH)
-    if lim.platform_speed is not None:
-        speed = np.linalg.norm(omega, axis=1)
-        _record(margins, violations, "platform_speed", lim.platform_speed - speed, t, speed,
-                lim.platform_speed, "rad/s")
+    if "platform_speed" in bounds:
+        margins.append(margin_of("platform_speed", np.linalg.norm(omega, axis=1),
+                                 bounds["platform_speed"], t))
     force = robot.inverse_dynamics(q, dq, ddq, load=load, t=t)
-    lo, hi = (np.asarray(b) for b in lim.force_bounds())
-    _record(margins, violations, "force_max", hi - force, t, force, hi, "N")
-    _record(margins, violations, "force_min", force - lo, t, force, lo, "N")
+    margins += _force_margins(t, force, bounds)
     drive = robot.config.drive
     thrust = drive_thrust(drive, force, dH, ddH)  # prs3opt.drive: F + m_r ddH + friction
     if check_thrust:
-        _record(margins, violations, "drive_thrust", drive.force_limit - np.abs(thrust), t,
-                thrust, drive.force_limit, "N")
-    return StreamCheck(q, dq, ddq, force, thrust, margins, violations)
+        margins.append(margin_of("drive_thrust", thrust, drive.force_limit, t))
+    return StreamCheck(q, dq, ddq, force, thrust, {m.name: m for m in margins})
 
 
 def cycle_jerk(ddH: np.ndarray, dt: float) -> np.ndarray:

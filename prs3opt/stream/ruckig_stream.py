@@ -4,9 +4,11 @@
 cycle at the control rate, with the plan's state one cycle ahead as the moving target and
 ``minimum_duration`` set to one cycle. Where the plan respects the slider velocity,
 acceleration and jerk limits (:class:`SliderLimits`) Ruckig reaches the target in exactly one
-cycle and the stream reproduces the plan; where it does not, the stream lags behind within
-the limits. The plan between its samples is the quintic Hermite interpolant of
-:func:`resample`.
+cycle and the stream reproduces the plan (the setpoint is then the target itself, not
+Ruckig's rounding of it); where it does not, the stream lags behind within the limits. The
+plan between its samples is the quintic Hermite interpolant of :func:`resample`. When Ruckig
+cannot make the stream, :class:`~prs3opt.exceptions.SetpointError` names the slider limit
+that makes it fail (:func:`stream_failure`).
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ from ruckig import (
     Trajectory,
 )
 
-from prs3opt.exceptions import ConfigError, Prs3Error
+from prs3opt.exceptions import ConfigError, SetpointError
+from prs3opt.limits import margin_of
 
 if TYPE_CHECKING:
     from prs3opt.config import Limits
@@ -39,11 +42,13 @@ __all__ = [
     "Stream",
     "slider_limits",
     "resample",
+    "stream_failure",
     "ruckig_stream",
 ]
 
 
-#: relative) can never put a sample beyond the true limit the re-check applies.
+#: The slider limits Ruckig is given, relative to the true ones, so that its round-off (about
+#: 1e-9 relative) can never put a sample beyond the true limit the re-check applies.
 RUCKIG_SCALE = 1.0 - 1e-8
 
 #: Largest time the stream may take after the plan's end to settle on its final state, s.
@@ -192,9 +197,9 @@ class _Follower:
         try:
             res = self.otg.update(inp, self.out)
         except RuckigError as exc:
-            raise Prs3Error(f"Ruckig failed: {exc}".strip()) from exc
+            raise _RuckigFailed(self.now, "Ruckig found no jerk-limited step (an error)") from exc
         if res not in (Result.Working, Result.Finished):
-            raise Prs3Error(f"Ruckig failed: {res.name}")
+            raise _RuckigFailed(self.now, f"Ruckig found no jerk-limited step ({res.name})")
         return float(self.out.trajectory.duration)
 
     def _reachable(self, tau: float) -> tuple[bool, np.ndarray]:
@@ -216,19 +221,28 @@ class _Follower:
         return ok, target
 
     def step(self, now: float, target: np.ndarray) -> np.ndarray:
-        """Advance one cycle from time ``now`` towards the plan; returns (p, v, a) (9,)."""
+        """Advance one cycle from time ``now`` towards the plan; returns (p, v, a) (9,).
+
+        When Ruckig reaches the target within the cycle, the new state is the target
+        itself: Ruckig's profile ends there, and its round-off (up to about 1e-9 m) would
+        otherwise accumulate cycle by cycle and make a later cycle's problem ill-posed.
+        """
         dt = self.dt
         self.now = now
         if self._update(target, dt) > dt * (1 + 1e-9):
             self.lagging += 1
             self.tau, target = self.intercept()
             self._update(target, self.tau)
-        else:
-            self.tau = 0.0
-        out = self.out
-        state = np.concatenate([out.new_position, out.new_velocity, out.new_acceleration])
-        out.pass_to_input(self.inp)
-        return state
+            out = self.out
+            state = np.concatenate([out.new_position, out.new_velocity, out.new_acceleration])
+            out.pass_to_input(self.inp)
+            return state
+        self.tau = 0.0
+        inp = self.inp
+        inp.current_position = target[0:3].tolist()
+        inp.current_velocity = target[3:6].tolist()
+        inp.current_acceleration = target[6:9].tolist()
+        return np.array(target, dtype=float)
 
     def intercept(self) -> tuple[float, np.ndarray]:
         """The earliest time tau (s) at which the plan's state at now + tau is reachable
@@ -262,6 +276,65 @@ class _Follower:
             else:
                 lo = mid
         return hi, best
+
+
+class _RuckigFailed(Exception):
+    """Ruckig gave no trajectory at stream time ``time`` (s); :func:`ruckig_stream` turns it
+    into a :class:`SetpointError` naming the limit."""
+
+    def __init__(self, time: float, what: str) -> None:
+        super().__init__(what)
+        self.time, self.what = time, what
+
+
+def stream_failure(t: np.ndarray, H: np.ndarray, dH: np.ndarray, ddH: np.ndarray,
+                   limits: SliderLimits, rate: float, time: float, what: str
+                   ) -> SetpointError:
+    """The error of a stream Ruckig cannot make, naming the slider limit that makes it fail.
+
+    The plan is resampled at the control rate (:func:`resample`) and its slider velocity,
+    acceleration and per-cycle jerk are judged against the limits Ruckig is given
+    (:func:`prs3opt.limits.margin_of`): the limit the plan passes furthest, relative to its
+    bound, is the one the stream cannot follow (it lags and cannot catch the plan up). When
+    the plan keeps every slider limit, the limit it comes closest to is named, as the one
+    Ruckig was working against.
+
+    Parameters
+    ----------
+    t, H, dH, ddH : numpy.ndarray
+        The plan (s; (N, 3) m, m/s, m/s^2).
+    limits : SliderLimits
+        The slider limits of the stream.
+    rate : float
+        Control rate, Hz.
+    time : float
+        Stream time at which Ruckig failed, s.
+    what : str
+        What failed (Ruckig's result, or that the stream did not settle).
+
+    Returns
+    -------
+    SetpointError
+        One line, with ``violations`` holding the limit's record.
+    """
+    dt = 1.0 / float(rate)
+    ts = t[0] + dt * np.arange(int(math.floor((t[-1] - t[0]) / dt + 1e-9)) + 1)
+    _p, v, a = resample(t, H, dH, ddH, ts)
+    jerk = np.vstack([np.diff(a, axis=0) / dt, np.zeros((1, 3))])
+    margins = [margin_of(key, x, bound, ts) for key, x, bound in (
+        ("slider_velocity", v, limits.velocity), ("slider_acceleration", a, limits.acceleration),
+        ("slider_jerk", jerk, limits.jerk))]
+    worst = min(margins, key=lambda m: m.margin / abs(m.bound))
+    if worst.violated:
+        why = (f"the plan passes {worst.describe()}; the stream, held to the limit, lags and"
+               f" cannot catch it up (a plan must keep limits.{worst.name})")
+    else:
+        why = (f"the plan keeps the slider limits, closest to {worst.name}"
+               f" ({worst.value:.6g} against {worst.bound:.6g} {worst.unit} at"
+               f" t = {worst.time:.4g} s)")
+    return SetpointError(
+        f"the setpoint stream could not be made: {what} at t = {time:.6g} s: {why}",
+        violations=[{**worst.violation(), "stream_time": float(time)}])
 
 
 @dataclass(frozen=True)
@@ -310,8 +383,9 @@ def ruckig_stream(t: np.ndarray, H: np.ndarray, dH: np.ndarray, ddH: np.ndarray,
 
     Raises
     ------
-    Prs3Error
-        When Ruckig reports an error, or the stream does not settle.
+    SetpointError
+        When Ruckig reports an error, or the stream does not settle; the message names the
+        slider limit that makes it fail (:func:`stream_failure`), in one line.
 
     Notes
     -----
@@ -337,15 +411,19 @@ def ruckig_stream(t: np.ndarray, H: np.ndarray, dH: np.ndarray, ddH: np.ndarray,
     settle = int(math.ceil(SETTLE_MAX / dt)) if at_rest else 0
     follower = _Follower((t, H, dH, ddH), limits, dt, targets[0])
     rows = [targets[0]]
-    for k in range(1, n_plan + settle):
-        state = follower.step(t[0] + (k - 1) * dt, targets[k] if k < n_plan else final)
-        rows.append(state)
-        if k >= n_plan - 1 and at_rest and np.abs(state - final).max() <= SETTLE_TOLERANCE:
-            break
-    else:
-        if at_rest and np.abs(rows[-1] - final).max() > SETTLE_TOLERANCE:
-            raise Prs3Error(f"the setpoint stream did not settle on the plan's final state"
-                            f" within {SETTLE_MAX:g} s after the plan's end")
+    try:
+        for k in range(1, n_plan + settle):
+            state = follower.step(t[0] + (k - 1) * dt, targets[k] if k < n_plan else final)
+            rows.append(state)
+            if k >= n_plan - 1 and at_rest and np.abs(state - final).max() <= SETTLE_TOLERANCE:
+                break
+        else:
+            if at_rest and np.abs(rows[-1] - final).max() > SETTLE_TOLERANCE:
+                raise _RuckigFailed(float(t[-1]) + SETTLE_MAX,
+                                    f"the stream did not settle on the plan's final state"
+                                    f" within {SETTLE_MAX:g} s after its end")
+    except _RuckigFailed as exc:
+        raise stream_failure(t, H, dH, ddH, limits, rate, exc.time, exc.what) from exc
     s = np.asarray(rows)
     ts = t[0] + dt * np.arange(s.shape[0])
     return Stream(ts, s[:, 0:3], s[:, 3:6], s[:, 6:9], follower.lagging)

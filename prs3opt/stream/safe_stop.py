@@ -15,7 +15,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization, Trajectory
 
-from prs3opt.exceptions import Prs3Error, VerificationError
+from prs3opt.exceptions import SetpointError, VerificationError
+from prs3opt.limits import Margin, margin_of
 from prs3opt.stream.ruckig_stream import slider_limits
 
 if TYPE_CHECKING:
@@ -197,7 +198,12 @@ def safe_stop(H: np.ndarray, dH: np.ndarray, ddH: np.ndarray, limits: Limits,
     traj = Trajectory(3)
     res = Ruckig(3).calculate(inp, traj)
     if res not in (Result.Working, Result.Finished):
-        raise Prs3Error(f"Ruckig could not compute the safe stop: {res.name}")
+        state = ", ".join(f"{h:.6g} m at {v:.6g} m/s" for h, v in zip(
+            inp.current_position, inp.current_velocity, strict=True))
+        raise SetpointError(
+            f"Ruckig could not compute the safe stop ({res.name}) from the sliders at {state}"
+            f" within slider_acceleration = {lim.acceleration:g} m/s^2 and slider_jerk ="
+            f" {lim.jerk:g} m/s^3")
     duration = float(traj.duration)
     n = int(math.ceil(duration * rate - 1e-9))
     times = np.append(np.arange(n) / rate, duration)
@@ -236,6 +242,9 @@ class SafeStopEnvelope:
         Ruckig's stop from the worst-distance sample (confirms the closed form).
     samples : int
         Number of stream states evaluated (every sample).
+    margins : dict of str to Margin
+        ``safe_stop_stroke_min`` and ``safe_stop_stroke_max``: the lowest and highest height
+        of any stop against the stroke (:mod:`prs3opt.limits`), at the sample it starts from.
     """
 
     duration: float
@@ -249,6 +258,7 @@ class SafeStopEnvelope:
     worst_margin_time: float
     check: SafeStop = field(repr=False)
     samples: int = 0
+    margins: dict[str, Margin] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """The worst case for report.json (s, mm)."""
@@ -262,6 +272,7 @@ class SafeStopEnvelope:
             "ruckig_check_stop_time_s": self.check.duration,
             "ruckig_check_distance_mm": (1e3 * self.check.distance).tolist(),
             "samples_evaluated": self.samples,
+            "margins": {k: m.to_dict() for k, m in self.margins.items()},
             "method": "closed-form time-optimal stop per slider on every sample, confirmed"
                       " by Ruckig (velocity interface) at the worst-distance sample",
         }
@@ -286,13 +297,17 @@ def safe_stop_envelope(setpoints: Setpoints, limits: Limits | None = None) -> Sa
     Raises
     ------
     VerificationError
-        When a stop from some sample would leave the stroke, or Ruckig's stop disagrees with
-        the closed form (by more than 1e-9 s or 1e-9 m).
+        When a stop from some sample would leave the stroke (``safe_stop_stroke_min``,
+        ``safe_stop_stroke_max``, judged as every limit, :func:`prs3opt.limits.margin_of`),
+        or Ruckig's stop disagrees with the closed form (by more than 1e-9 s or 1e-9 m).
     """
     lim = limits or setpoints.limits
     sl = slider_limits(lim)
     prof = stop_profiles(setpoints.dH, setpoints.ddH, sl.acceleration, sl.jerk)
     lo, hi = setpoints.H + prof.low, setpoints.H + prof.high
+    t = setpoints.t
+    margins = {m.name: m for m in (margin_of("safe_stop_stroke_min", lo, lim.stroke_min, t),
+                                   margin_of("safe_stop_stroke_max", hi, lim.stroke_max, t))}
     margin = np.minimum(lo - lim.stroke_min, lim.stroke_max - hi).min(axis=1)
     dur, dist = prof.duration.max(axis=1), np.abs(prof.displacement).max(axis=1)
     i_t, i_d, i_m = int(np.argmax(dur)), int(np.argmax(dist)), int(np.argmin(margin))
@@ -304,13 +319,12 @@ def safe_stop_envelope(setpoints: Setpoints, limits: Limits | None = None) -> Sa
         raise VerificationError(
             f"safe stop at sample {i_d}: Ruckig and the closed form disagree by {gap:.3g}",
             violations=[{"limit": "safe_stop_consistency", "sample": i_d, "excess": gap}])
-    if margin[i_m] < 0:
+    bad = [m for m in margins.values() if m.violated]
+    if bad:
         raise VerificationError(
-            f"safe stop from sample {i_m} (t = {setpoints.t[i_m]:.6g} s) leaves the stroke by"
-            f" {-margin[i_m]:.4g} m",
-            violations=[{"limit": "safe_stop_stroke", "sample": i_m,
-                         "time": float(setpoints.t[i_m]), "excess": float(-margin[i_m])}])
-    t = setpoints.t
+            "a safe stop would leave the stroke: " + "; ".join(
+                f"{m.describe()} (the stop starting from sample {m.index})" for m in bad),
+            violations=[m.violation() for m in bad])
     return SafeStopEnvelope(
         float(dur[i_t]), float(dist[i_d]), float(margin[i_m]), i_t, i_d, i_m,
-        float(t[i_t]), float(t[i_d]), float(t[i_m]), check, int(t.size))
+        float(t[i_t]), float(t[i_d]), float(t[i_m]), check, int(t.size), margins)

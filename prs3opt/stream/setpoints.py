@@ -17,6 +17,7 @@ import numpy as np
 
 from prs3opt.exceptions import VerificationError
 from prs3opt.io import write_csv
+from prs3opt.limits import Margin, margin_of
 from prs3opt.stream.recheck import AngleBounds, cycle_jerk, recheck_stream
 from prs3opt.stream.ruckig_stream import resample, ruckig_stream, slider_limits
 
@@ -104,8 +105,9 @@ class Setpoints:
         Platform pose (z, alpha, beta) from forward kinematics and its derivatives.
     deviation : Deviation
         Deviation from the plan.
-    margins : dict of str to float
-        Smallest margin of every checked limit (all non-negative).
+    margins : dict of str to Margin
+        Smallest margin of every checked limit (none violated), by the limit's report
+        name (:mod:`prs3opt.limits`).
     rate : float
         Control rate, Hz.
     limits : Limits
@@ -128,7 +130,7 @@ class Setpoints:
     dq: np.ndarray
     ddq: np.ndarray
     deviation: Deviation
-    margins: dict[str, float]
+    margins: dict[str, Margin]
     rate: float
     limits: Limits
     load: Load | None = field(default=None, repr=False)
@@ -152,14 +154,15 @@ class Setpoints:
             "samples": int(self.t.size), "rate_hz": self.rate, "lagging_cycles": self.lagging,
             "duration_s": float(self.t[-1] - self.t[0]),
             "deviation": self.deviation.to_dict(),
-            "margins": dict(self.margins),
+            "margins": {k: m.to_dict() for k, m in self.margins.items()},
             "peak_force_N": float(np.abs(self.F).max()),
             "peak_thrust_N": float(np.abs(self.thrust).max()),
         }
 
 
 def _deviation(robot: Robot, t_plan: np.ndarray, plan: tuple[np.ndarray, ...],
-               ts: np.ndarray, H: np.ndarray, q: np.ndarray) -> Deviation:
+               ts: np.ndarray, H: np.ndarray, q: np.ndarray) -> tuple[Deviation, np.ndarray]:
+    """The deviation summary and the slider deviations H_stream - H_plan (N, 3), m."""
     hp = resample(t_plan, *plan, ts)[0]
     qp = robot.forward_kinematics(hp, seed=q[0], mode="previous").q
     dh, dq = H - hp, q - qp
@@ -168,15 +171,7 @@ def _deviation(robot: Robot, t_plan: np.ndarray, plan: tuple[np.ndarray, ...],
         z_max=float(np.abs(dq[:, 0]).max()), z_rms=float(_rms(dq[:, 0])),
         angle_max=np.abs(dq[:, 1:]).max(axis=0), angle_rms=_rms(dq[:, 1:]),
         extra_time=float(max(ts[-1] - t_plan[-1], 0.0)),
-    )
-
-
-def _violation_text(v: dict[str, Any]) -> str:
-    slider = f" slider {v['slider']}," if v.get("slider") else ""
-    where = f"sample {v['sample']} (t = {v['time']:.6g} s)," if v["sample"] is not None else ""
-    return (f"{v['limit']}: {where}{slider} value"
-            f" {v['value']:.6g} against {v['bound']:.6g} {v['unit']}, by {v['excess']:.4g}"
-            f" ({v['count']} samples)")
+    ), dh
 
 
 def smooth_setpoints(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
@@ -245,23 +240,20 @@ def smooth_setpoints(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
     ts, hs, dhs, ddhs = stream.t, stream.H, stream.dH, stream.ddH
     check = recheck_stream(robot, ts, hs, dhs, ddhs, load=load, limits=lim, seed=seed,
                            check_thrust=check_thrust, angle_bounds=angle_bounds)
-    violations = list(check.violations)
-    dev = _deviation(robot, t, plan, ts, hs, check.q)
-    if max_deviation is not None and dev.slider_max.max() > max_deviation:
-        j = int(np.argmax(dev.slider_max))
-        violations.append({
-            "limit": "max_deviation", "sample": None, "time": None, "slider": j + 1,
-            "value": float(dev.slider_max[j]), "bound": float(max_deviation),
-            "excess": float(dev.slider_max[j] - max_deviation), "unit": "m",
-            "count": int(stream.lagging)})
+    margins = dict(check.margins)
+    dev, gap = _deviation(robot, t, plan, ts, hs, check.q)
+    if max_deviation is not None:
+        margins["max_deviation"] = margin_of("max_deviation", gap, max_deviation, ts)
+    violations = [m for m in margins.values() if m.violated]
     if violations:
+        lag = f" (the stream lags the plan in {stream.lagging} cycles)" if stream.lagging else ""
         raise VerificationError(
             "the smoothed setpoint stream violates "
-            + "; ".join(_violation_text(v) for v in violations),
-            violations=violations,
+            + "; ".join(m.describe() for m in violations) + lag,
+            violations=[m.violation() for m in violations],
         )
     return Setpoints(ts, hs, dhs, ddhs, cycle_jerk(ddhs, 1.0 / rate), check.F, check.thrust,
-                     check.q, check.dq, check.ddq, dev, check.margins, rate, lim, load,
+                     check.q, check.dq, check.ddq, dev, margins, rate, lim, load,
                      lagging=stream.lagging)
 
 
