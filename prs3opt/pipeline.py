@@ -31,7 +31,8 @@ from prs3opt.stream import (
 )
 
 __all__ = ["DROPPED_LIMIT_HEADROOM", "STREAM_ROUNDS", "RobotPlan", "prepare", "setpoints_for",
-           "stream_for", "stream_limits", "stream_backoff", "stream_within_limits"]
+           "control_samples", "stream_for", "stream_limits", "stream_backoff",
+           "stream_within_limits"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,7 +70,26 @@ def stream_limits(limits: Any, dense: Any) -> Any:
     return limits.merged(fill) if fill else limits
 
 
-def stream_for(problem: Any, dense: Any) -> tuple[Setpoints, SafeStopEnvelope]:
+def control_samples(problem: Any, trajectory: Any, rate: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A trajectory's slider states at the stream's own cycle times k / rate (and at its
+    end), from the trajectory itself: t (s) and H, dH, ddH (m, m/s, m/s^2), (N, 3).
+
+    Ruckig then follows the plan's own states, not an interpolation between the dense
+    check's samples (which lie on another grid and, across the jumps of a bang-bang jerk,
+    would ask for more jerk than the plan has)."""
+    duration = float(trajectory.duration)
+    n = int(np.floor(duration * rate + 1e-9)) + 1
+    t = np.arange(n) / rate
+    if duration - t[-1] > 1e-12:
+        t = np.append(t, duration)
+    q, dq, ddq, dddq = trajectory.sample(t)
+    h, dh, ddh, _dddh, _omega = problem.robot.evaluate("derivatives", q, dq, ddq, dddq)
+    return t, h, dh, ddh
+
+
+def stream_for(problem: Any, dense: Any, trajectory: Any = None
+               ) -> tuple[Setpoints, SafeStopEnvelope]:
     """The Ruckig setpoint stream of a densely verified trajectory, re-checked against the
     limits, and its worst-case safe stop.
 
@@ -79,6 +99,9 @@ def stream_for(problem: Any, dense: Any) -> tuple[Setpoints, SafeStopEnvelope]:
         The robot, limits, range of motion and load the trajectory was verified against.
     dense : DenseTrajectory
         The verified dense samples (t s, H m, dH m/s, ddH m/s^2, q).
+    trajectory : JointTrajectory, PathTrajectory or SessionTrajectory, optional
+        The trajectory itself: the stream then follows its states at the control rate's
+        cycle times (:func:`control_samples`); default: the dense samples, interpolated.
 
     Raises
     ------
@@ -88,10 +111,14 @@ def stream_for(problem: Any, dense: Any) -> tuple[Setpoints, SafeStopEnvelope]:
         When the stream violates a limit (it is then never exported).
     """
     limits = stream_limits(problem.limits, dense)
+    robot = problem.robot
+    if trajectory is not None:
+        t, h, dh, ddh = control_samples(problem, trajectory, robot.config.drive.control_rate)
+    else:
+        t, h, dh, ddh = dense.t, dense.H, dense.dH, dense.ddH
     try:
-        sp = smooth_setpoints(problem.robot, dense.t, dense.H, dense.dH, dense.ddH,
-                              load=problem.load, limits=limits, seed=dense.q[0],
-                              angle_bounds=problem.rom)
+        sp = smooth_setpoints(robot, t, h, dh, ddh, load=problem.load, limits=limits,
+                              seed=dense.q[0], angle_bounds=problem.rom)
         stop = safe_stop_envelope(sp, limits=limits)
     except Prs3Error as exc:
         if type(exc) is not Prs3Error:
@@ -102,8 +129,9 @@ def stream_for(problem: Any, dense: Any) -> tuple[Setpoints, SafeStopEnvelope]:
 
 
 def setpoints_for(plan: Plan) -> tuple[Setpoints, SafeStopEnvelope]:
-    """The setpoint stream and safe stop of a plan (:func:`stream_for`)."""
-    return stream_for(plan.problem, plan.dense)
+    """The setpoint stream and safe stop of a plan (:func:`stream_for`, following the plan's
+    trajectory at the control rate)."""
+    return stream_for(plan.problem, plan.dense, plan.solution.trajectory)
 
 
 #: Most re-plans of one plan whose stream passes a limit the plan meets.

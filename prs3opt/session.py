@@ -419,6 +419,7 @@ class SessionPlan:
                     "solve_time": r.plan.solution.solve_time,
                     "intervals": r.plan.problem.options.intervals,
                     "tightest_margin": _tightest(r.plan.verification),
+                    "backoff": r.plan.backoff.to_dict(r.plan.problem, r.plan.verification.margins),
                 } for r in reps],
             })
         rep: dict[str, Any] = {
@@ -682,7 +683,7 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
         if failure is None:
             t2 = time.perf_counter()
             try:
-                sp, stop = stream_for(problem, verification.dense)
+                sp, stop = stream_for(problem, verification.dense, SessionTrajectory(segs))
             except VerificationError as exc:
                 failure = exc
             t_smooth += time.perf_counter() - t2

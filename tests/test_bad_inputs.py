@@ -477,10 +477,13 @@ case("mjcf-patient-missing", args("export-mjcf", "paper", "--out", "{out}/m.xml"
 # the writer branch refuses an --out that is a file or lies under one, before any work
 case("out-is-a-file", lambda t: ["plan", PLAN_EX, "--out", _file(t, "f.txt", "x")])
 case("out-under-a-file", lambda t: ["plan", PLAN_EX, "--out", _file(t, "f.txt", "x") + "/o"])
-# a failed Ruckig stream names its limit with exit 3 (smoothing and the exit mapping are
-# other branches' work)
-case("ruckig-fails", plan(ex(limits={"slider_acceleration": 0.1})), "slider_acceleration",
-     code=3, marks=pytest.mark.xfail(strict=False, reason="Ruckig failure: smoothing branch"))
+# a setpoint stream that fails its re-check names the limit, with exit 3: here the drive's
+# thrust, which no plan bounds (a drive rated below what the exercise needs). (The case that
+# stood here, `slider_acceleration: 0.1`, now plans: its Ruckig failure was Ruckig's
+# round-off piling up cycle by cycle; tests/test_nominal_limits.py runs it.)
+case("stream-drive-thrust", lambda t: ["plan", _file(t, "ex.yaml", {
+    **EXERCISE, "robot": _file(t, "robot.yaml", _set(ROBOT, {"drive.force_limit": 30.0}))}),
+    "--out", _out(t)], r"drive_thrust at t = .* beyond it by", code=3)
 
 
 def _old_output(out: Path) -> dict[str, bytes]:
