@@ -18,6 +18,7 @@ from prs3opt.stream.ruckig_stream import (
     resample,
     ruckig_stream,
     slider_limits,
+    stream_failure,
 )
 from prs3opt.stream.safe_stop import (
     SafeStop,
@@ -50,6 +51,7 @@ __all__ = [
     "slider_limits",
     "resample",
     "ruckig_stream",
+    "stream_failure",
     "stroke_envelope",
     "recheck_stream",
     "smooth_setpoints",
