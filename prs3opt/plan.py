@@ -65,8 +65,9 @@ class Backoff:
         Solves of the plan (1: the first back-off sufficed).
     raised : tuple of dict
         Every raise: the round after which it was made, the limit (key), the check that
-        found it passed (``dense`` or ``stream``), the excess measured (in the limit's unit)
-        and the new relative back-off.
+        found it passed (``dense``: the plan's; ``stream``: its setpoints'; ``session``: a
+        session's whole plan or stream), the name it was reported under, the excess measured
+        (in the limit's unit) and the new relative back-off.
     """
 
     relative: Mapping[str, float]
