@@ -13,14 +13,16 @@ data -> the writer.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from prs3opt.exceptions import Prs3Error, SetpointError
+from prs3opt.exceptions import Prs3Error, SetpointError, VerificationError
 from prs3opt.interrupts import checkpoint
-from prs3opt.plan import Plan, plan_exercise
+from prs3opt.limits import passed
+from prs3opt.plan import Plan, plan_exercise, raised_backoff, solve_within_limits
 from prs3opt.stream import (
     SafeStopEnvelope,
     Setpoints,
@@ -28,8 +30,9 @@ from prs3opt.stream import (
     smooth_setpoints,
 )
 
-__all__ = ["DROPPED_LIMIT_HEADROOM", "RobotPlan", "prepare", "setpoints_for", "stream_for",
-           "stream_limits"]
+__all__ = ["DROPPED_LIMIT_HEADROOM", "STREAM_ROUNDS", "RobotPlan", "prepare", "setpoints_for",
+           "control_samples", "stream_for", "stream_limits", "stream_backoff",
+           "stream_within_limits"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,7 +70,26 @@ def stream_limits(limits: Any, dense: Any) -> Any:
     return limits.merged(fill) if fill else limits
 
 
-def stream_for(problem: Any, dense: Any) -> tuple[Setpoints, SafeStopEnvelope]:
+def control_samples(problem: Any, trajectory: Any, rate: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A trajectory's slider states at the stream's own cycle times k / rate (and at its
+    end), from the trajectory itself: t (s) and H, dH, ddH (m, m/s, m/s^2), (N, 3).
+
+    Ruckig then follows the plan's own states, not an interpolation between the dense
+    check's samples (which lie on another grid and, across the jumps of a bang-bang jerk,
+    would ask for more jerk than the plan has)."""
+    duration = float(trajectory.duration)
+    n = int(np.floor(duration * rate + 1e-9)) + 1
+    t = np.arange(n) / rate
+    if duration - t[-1] > 1e-12:
+        t = np.append(t, duration)
+    q, dq, ddq, dddq = trajectory.sample(t)
+    h, dh, ddh, _dddh, _omega = problem.robot.evaluate("derivatives", q, dq, ddq, dddq)
+    return t, h, dh, ddh
+
+
+def stream_for(problem: Any, dense: Any, trajectory: Any = None
+               ) -> tuple[Setpoints, SafeStopEnvelope]:
     """The Ruckig setpoint stream of a densely verified trajectory, re-checked against the
     limits, and its worst-case safe stop.
 
@@ -77,6 +99,9 @@ def stream_for(problem: Any, dense: Any) -> tuple[Setpoints, SafeStopEnvelope]:
         The robot, limits, range of motion and load the trajectory was verified against.
     dense : DenseTrajectory
         The verified dense samples (t s, H m, dH m/s, ddH m/s^2, q).
+    trajectory : JointTrajectory, PathTrajectory or SessionTrajectory, optional
+        The trajectory itself: the stream then follows its states at the control rate's
+        cycle times (:func:`control_samples`); default: the dense samples, interpolated.
 
     Raises
     ------
@@ -86,10 +111,14 @@ def stream_for(problem: Any, dense: Any) -> tuple[Setpoints, SafeStopEnvelope]:
         When the stream violates a limit (it is then never exported).
     """
     limits = stream_limits(problem.limits, dense)
+    robot = problem.robot
+    if trajectory is not None:
+        t, h, dh, ddh = control_samples(problem, trajectory, robot.config.drive.control_rate)
+    else:
+        t, h, dh, ddh = dense.t, dense.H, dense.dH, dense.ddH
     try:
-        sp = smooth_setpoints(problem.robot, dense.t, dense.H, dense.dH, dense.ddH,
-                              load=problem.load, limits=limits, seed=dense.q[0],
-                              angle_bounds=problem.rom)
+        sp = smooth_setpoints(robot, t, h, dh, ddh, load=problem.load, limits=limits,
+                              seed=dense.q[0], angle_bounds=problem.rom)
         stop = safe_stop_envelope(sp, limits=limits)
     except Prs3Error as exc:
         if type(exc) is not Prs3Error:
@@ -100,8 +129,57 @@ def stream_for(problem: Any, dense: Any) -> tuple[Setpoints, SafeStopEnvelope]:
 
 
 def setpoints_for(plan: Plan) -> tuple[Setpoints, SafeStopEnvelope]:
-    """The setpoint stream and safe stop of a plan (:func:`stream_for`)."""
-    return stream_for(plan.problem, plan.dense)
+    """The setpoint stream and safe stop of a plan (:func:`stream_for`, following the plan's
+    trajectory at the control rate)."""
+    return stream_for(plan.problem, plan.dense, plan.solution.trajectory)
+
+
+#: Most re-plans of one plan whose stream passes a limit the plan meets.
+STREAM_ROUNDS = 2
+
+
+def stream_backoff(plan: Plan, exc: VerificationError
+                   ) -> tuple[dict[str, float], list[dict[str, Any]]] | None:
+    """The raised back-off that should make a plan's stream meet the limits its re-check
+    found passed (:func:`prs3opt.plan.raised_backoff` with the plan's own margins), or None
+    when a passed limit is not one the OCP can back off (the stream's own checks: the drive
+    thrust, the deviation; the poses in the path modes) or the error names no limit."""
+    over = passed(exc.violations)
+    if not over:
+        return None
+    return raised_backoff(plan.problem, over, "stream", plan.backoff.rounds,
+                          plan.verification.margins)
+
+
+def stream_within_limits(plan: Plan) -> tuple[Plan, Setpoints, SafeStopEnvelope]:
+    """A plan's stream and safe stop; where the stream passes a limit the plan meets (it
+    lags the plan, or rounds differently), the plan is solved again with that limit's
+    back-off raised by the stream's excess (:func:`stream_backoff`, warm, at most
+    :data:`STREAM_ROUNDS` times), so that the stream and the plan agree on the limit.
+
+    Returns
+    -------
+    tuple
+        The plan (re-planned or not), its setpoints and its safe-stop envelope.
+
+    Raises
+    ------
+    SetpointError, VerificationError
+        As :func:`stream_for`, when re-planning cannot make the stream meet the limits.
+    """
+    rounds = 0
+    while True:
+        try:
+            sp, stop = setpoints_for(plan)
+            return plan, sp, stop
+        except VerificationError as exc:
+            more = stream_backoff(plan, exc) if rounds < STREAM_ROUNDS else None
+            if more is None:
+                raise
+        rounds += 1
+        history = dataclasses.replace(plan.backoff, raised=(*plan.backoff.raised, *more[1]))
+        plan = solve_within_limits(plan.exercise, plan.problem, plan.rate, plan.solution,
+                                   more[0], history)
 
 
 def prepare(source: Any, *, servo: bool = False, **plan_options: Any) -> RobotPlan:
@@ -124,7 +202,7 @@ def prepare(source: Any, *, servo: bool = False, **plan_options: Any) -> RobotPl
     checkpoint("plan")
     plan = plan_exercise(source, **plan_options)
     checkpoint("setpoints")
-    sp, stop = setpoints_for(plan)
+    plan, sp, stop = stream_within_limits(plan)
     study = None
     if servo:
         from prs3opt.servo import servo_study
