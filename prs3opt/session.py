@@ -25,10 +25,11 @@ Planning (:func:`plan_session`): every distinct repetition (item and amplitude) 
 once with :func:`prs3opt.plan.plan_exercise` (each starts and ends at rest at the session's
 common pose, and is verified densely on its own); identical repetitions reuse that plan
 when the patient's load does not depend on time. The repetitions and the rests between them
-are joined at rest into one trajectory, which is verified *as a whole* on a dense grid
-against the session's limits with :func:`prs3opt.verify.verify` (the same checks as every
-plan), and turned into one Ruckig setpoint stream with its safe-stop envelope by the same
-function as an exercise's (:func:`prs3opt.pipeline.stream_for`). The report data is made by
+are joined at rest into one trajectory (:mod:`prs3opt.session_trajectory`), which is
+verified *as a whole* on a dense grid against the session's limits with
+:func:`prs3opt.verify.verify` (the same checks as every plan), and turned into one Ruckig
+setpoint stream with its safe-stop envelope by the same function as an exercise's
+(:func:`prs3opt.pipeline.stream_for`). The report data is made by
 :func:`prs3opt.report.session_report`; :func:`prs3opt.outputs.write_session_plan` writes
 plan.csv, setpoints.csv, report.json, the figures, report.html and report.pdf as one folder,
 only after every check has passed.
@@ -36,14 +37,14 @@ only after every check has passed.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from prs3opt.budgets import check_duration, check_samples
@@ -75,13 +76,13 @@ from prs3opt.exercise import (
     load_exercise,
     with_patient_limits,
 )
-from prs3opt.model.ankle import ankle_report, ankle_target, platform_rotations
+from prs3opt.limits import Margin, passed
+from prs3opt.model.ankle import ankle_report, ankle_target
 from prs3opt.model.load import Load
 from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, time_invariant_load
 from prs3opt.pipeline import stream_for
-from prs3opt.plan import Plan, plan_exercise
-from prs3opt.reference import Reference
+from prs3opt.plan import Plan, plan_exercise, raised_backoff, solve_within_limits
 from prs3opt.session_config import (
     MOVEMENTS,
     SessionConfig,
@@ -90,8 +91,14 @@ from prs3opt.session_config import (
     load_session,
     session_from_dict,
 )
+from prs3opt.session_trajectory import (
+    JoinedReference,
+    Segment,
+    SessionTrajectory,
+    segment_trajectory,
+)
 from prs3opt.units import platform_angles, to_deg
-from prs3opt.verify import Verification, verify
+from prs3opt.verify import Verification, verification_error, verify
 
 __all__ = [
     "MOVEMENTS",
@@ -221,179 +228,6 @@ class RepetitionPlan:
     plan: Plan
 
 
-@dataclass(frozen=True)
-class Segment:
-    """A part of the session timeline: a planned repetition or a rest at the rest pose.
-
-    Times in s: ``start`` on the session clock; ``ref_start`` on the joined reference's clock.
-    """
-
-    kind: Literal["repetition", "rest"]
-    start: float
-    duration: float
-    ref_start: float
-    ref_duration: float
-    item: int | None = None
-    repetition: int | None = None
-    scale: float = 1.0
-    plan: Plan | None = field(default=None, repr=False)
-    pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
-
-
-class _HoldTrajectory:
-    def __init__(self, pose: np.ndarray, duration: float) -> None:
-        self.pose, self.duration = pose, duration
-
-    def sample(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
-        n = np.asarray(t).size
-        z = np.zeros((n, 3))
-        return np.tile(self.pose, (n, 1)), z, z.copy(), z.copy()
-
-
-class SessionTrajectory:
-    """The whole session as one trajectory (duck-typed as the planner's trajectories).
-
-    Each plan segment is sampled exactly as its transcription integrates it, each rest as
-    the constant rest pose; ``progress`` maps session time to the joined reference's time.
-    """
-
-    def __init__(self, segments: tuple[Segment, ...]) -> None:
-        self.segments = segments
-        last = segments[-1]
-        self.duration = last.start + last.duration
-        self._starts = np.array([s.start for s in segments])
-
-    def _index(self, t: np.ndarray) -> np.ndarray:
-        t = np.clip(np.asarray(t, dtype=float).reshape(-1), 0.0, self.duration)
-        return np.clip(np.searchsorted(self._starts, t, side="right") - 1, 0,
-                       len(self.segments) - 1), t
-
-    def sample(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
-        """q, dq, ddq, dddq at t (s), each (len(t), 3)."""
-        k, t = self._index(t)
-        out = [np.zeros((t.size, 3)) for _ in range(4)]
-        for i, seg in enumerate(self.segments):
-            m = k == i
-            if not m.any():
-                continue
-            traj = (seg.plan.solution.trajectory if seg.plan is not None
-                    else _HoldTrajectory(np.asarray(seg.pose), seg.duration))
-            for o, v in zip(out, traj.sample(t[m] - seg.start), strict=True):
-                o[m] = v
-        return tuple(out)
-
-    def progress(self, t: np.ndarray) -> np.ndarray:
-        """The joined reference's time reached at session time t, s."""
-        k, t = self._index(t)
-        out = np.empty(t.size)
-        for i, seg in enumerate(self.segments):
-            m = k == i
-            if not m.any():
-                continue
-            local = t[m] - seg.start
-            if seg.plan is not None:
-                local = seg.plan.solution.trajectory.progress(local)
-            out[m] = seg.ref_start + np.clip(local, 0.0, seg.ref_duration)
-        return out
-
-
-@dataclass(frozen=True, eq=False)
-class _JoinedReference(Reference):
-    """The items' references and the rests, one after the other (no junction check: every
-    part starts and ends at the common rest pose, at rest, as the session checks)."""
-
-    segments: tuple[Segment, ...]
-    duration: float = field(init=False)
-
-    def __post_init__(self) -> None:
-        last = self.segments[-1]
-        object.__setattr__(self, "duration", last.ref_start + last.ref_duration)
-
-    def _part(self, seg: Segment) -> Reference | None:
-        return seg.plan.problem.reference if seg.plan is not None else None
-
-    def expression(self, t: ca.SX) -> ca.SX:  # noqa: D102
-        out = ca.DM(self.segments[-1].pose) + 0 * t
-        for seg in reversed(self.segments):
-            ref = self._part(seg)
-            piece = (ref.expression(t - seg.ref_start) if ref is not None
-                     else ca.DM(seg.pose) + 0 * t)
-            out = ca.if_else(t < seg.ref_start + seg.ref_duration, piece, out)
-        return out
-
-    def height_offset_expression(self, t: ca.SX) -> ca.SX:  # noqa: D102
-        out = ca.SX(self._rest_offset) + 0 * t
-        for seg in reversed(self.segments):
-            ref = self._part(seg)
-            piece = (ca.SX(self._rest_offset) + 0 * t if ref is None
-                     else ref.height_offset_expression(t - seg.ref_start))
-            out = ca.if_else(t < seg.ref_start + seg.ref_duration, piece, out)
-        return out
-
-    @property
-    def _rest_offset(self) -> float:  # the rests': the first repetition's at its start
-        ref = next(self._part(s) for s in self.segments if s.plan is not None)
-        return float(ref.height_offset(np.array([0.0]))[0])
-
-    def _per_part(self, t: np.ndarray, of: Any, rest: Any) -> list[tuple[np.ndarray, Any]]:
-        """(mask, values) per part at reference times t: ``of(reference, local times)``
-        for a repetition, ``rest(segment, n)`` for a rest."""
-        t = np.atleast_1d(np.asarray(t, dtype=float)).reshape(-1)
-        starts = np.array([s.ref_start for s in self.segments])
-        k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.segments) - 1)
-        out = []
-        for i, seg in enumerate(self.segments):
-            m = k == i
-            if m.any():
-                ref = self._part(seg)
-                out.append((m, rest(seg, int(m.sum())) if ref is None else
-                            of(ref, np.clip(t[m] - seg.ref_start, 0.0, ref.duration))))
-        return out
-
-    def height_offset(self, t: np.ndarray) -> np.ndarray:  # noqa: D102
-        t = np.atleast_1d(np.asarray(t, dtype=float)).reshape(-1)
-        out = np.zeros(t.size)
-        for m, v in self._per_part(t, lambda ref, u: ref.height_offset(u),
-                                   lambda seg, n: np.full(n, self._rest_offset)):
-            out[m] = v
-        return out
-
-    def foot_rotations(self, t: np.ndarray) -> np.ndarray | None:
-        """The foot's orientation each part asks for (N, 3, 3): the platform's own where a
-        part is in platform angles or a rest; None when no part is anatomical."""
-        if all(getattr(self._part(s), "axes", None) is None for s in self.segments):
-            return None
-
-        def of(ref: Reference, u: np.ndarray) -> np.ndarray:
-            foot = getattr(ref, "foot_rotations", lambda _u: None)(u)
-            return platform_rotations(ref.evaluate(u)[0]) if foot is None else foot
-
-        out = np.zeros((np.size(t), 3, 3))
-        for m, v in self._per_part(t, of, lambda seg, n: np.repeat(
-                platform_rotations(np.asarray([seg.pose])), n, axis=0)):
-            out[m] = v
-        return out
-
-    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """q_ref and its derivatives at reference times t (s), each (N, 3), per part."""
-        t = np.atleast_1d(np.asarray(t, dtype=float)).reshape(-1)
-        starts = np.array([s.ref_start for s in self.segments])
-        k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.segments) - 1)
-        out = [np.zeros((t.size, 3)) for _ in range(4)]
-        for i, seg in enumerate(self.segments):
-            m = k == i
-            if not m.any():
-                continue
-            ref = self._part(seg)
-            if ref is None:
-                out[0][m] = seg.pose
-                continue
-            local = np.clip(t[m] - seg.ref_start, 0.0, ref.duration)
-            for o, v in zip(out, ref.evaluate(local), strict=True):
-                o[m] = v
-        return tuple(out)  # type: ignore[return-value]
-
-
 @dataclass(frozen=True, eq=False)
 class SessionPlan:
     """A session planned as one continuous trajectory, verified as a whole.
@@ -476,6 +310,7 @@ class SessionPlan:
                     "solve_time": r.plan.solution.solve_time,
                     "intervals": r.plan.problem.options.intervals,
                     "tightest_margin": _tightest(r.plan.verification),
+                    "backoff": r.plan.backoff.to_dict(r.plan.problem, r.plan.verification.margins),
                 } for r in reps],
             })
         rep: dict[str, Any] = {
@@ -498,16 +333,11 @@ class SessionPlan:
         return rep
 
 
-def _segment_trajectory(seg: Segment) -> Any:
-    return (seg.plan.solution.trajectory if seg.plan is not None
-            else _HoldTrajectory(np.asarray(seg.pose), seg.duration))
-
-
 def _joins(segments: tuple[Segment, ...]) -> list[dict[str, float]]:
     out = []
     for a, b in zip(segments[:-1], segments[1:], strict=True):
-        qa, dqa, ddqa, _ = (x[0] for x in _segment_trajectory(a).sample(np.array([a.duration])))
-        qb, dqb, ddqb, _ = (x[0] for x in _segment_trajectory(b).sample(np.array([0.0])))
+        qa, dqa, ddqa, _ = (x[0] for x in segment_trajectory(a).sample(np.array([a.duration])))
+        qb, dqb, ddqb, _ = (x[0] for x in segment_trajectory(b).sample(np.array([0.0])))
         out.append({"time": b.start, "position_gap": float(np.abs(qa - qb).max()),
                     "velocity": float(max(np.abs(dqa).max(), np.abs(dqb).max())),
                     "acceleration": float(max(np.abs(ddqa).max(), np.abs(ddqb).max()))})
@@ -725,7 +555,59 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
         raise ConfigError(f"{session.source}: items: a session needs at least one item")
     pose = tuple(float(v) for v in pose0)
 
-    # the timeline
+    # the whole, verified against the session's limits, and its stream (see _replans)
+    session_ex = planned[(jobs[0][0], jobs[0][1][0])].exercise.model_copy(update={
+        "limits": LimitOverrides.model_validate(session.limits.overrides()),
+        "speed_limit": session.speed_limit})
+    limits = with_patient_limits(session_ex.limits_for(robot.limits), patient)
+    ankle = ankle_target(patient, session.pivot or "platform", patient.ankle.axes is not None)
+    t_verify = t_smooth = 0.0
+    for rnd in range(SESSION_ROUNDS + 1):
+        segs = _timeline(session, jobs, planned, pose)
+        problem = OcpProblem(
+            robot=robot, reference=JoinedReference(segs), mode="track", limits=limits,
+            rom=patient.angle_bounds(), load=load, stiffness=patient.ankle.stiffness,
+            damping=patient.ankle.damping, options=OcpOptions(), key=f"session|{session.name}",
+            ankle=ankle)
+        _check_joins(segs, session)
+        t1 = time.perf_counter()
+        verification = verify(problem, SessionTrajectory(segs), session.rate,
+                              raise_on_violation=False)
+        t_verify += time.perf_counter() - t1
+        failure = (verification_error(verification.violations, session.rate,
+                                      "the whole session") if verification.violations else None)
+        if failure is None:
+            t2 = time.perf_counter()
+            try:
+                sp, stop = stream_for(problem, verification.dense, SessionTrajectory(segs))
+            except VerificationError as exc:
+                failure = exc
+            t_smooth += time.perf_counter() - t2
+        if failure is None:
+            break
+        replans = _replans(segs, failure) if rnd < SESSION_ROUNDS else None
+        if not replans:
+            raise _item_error(session, segs, failure) from failure
+        for key, (backoff, records) in replans.items():
+            old = planned[key]
+            history = dataclasses.replace(old.backoff, raised=(*old.backoff.raised, *records))
+            planned[key] = solve_within_limits(old.exercise, old.problem, old.rate,
+                                               old.solution, backoff, history)
+    return SessionPlan(session, patient, segs,
+                       tuple(RepetitionPlan(k, s, p) for (k, s), p in planned.items()),
+                       problem, verification, sp, stop, time.perf_counter() - t_start,
+                       {"plan_repetitions": t_plan, "verify_session": t_verify,
+                        "setpoints": t_smooth})
+
+
+#: Most re-plans of a session whose whole plan or stream passes a limit that its
+#: repetitions meet (see :func:`plan_session`).
+SESSION_ROUNDS = 2
+
+
+def _timeline(session: SessionConfig, jobs: list, planned: dict[tuple[int, float], Plan],
+              pose: tuple[float, float, float]) -> tuple[Segment, ...]:
+    """The session's repetitions and rests, in order, joined at the rest pose."""
     segments: list[Segment] = []
     clock = ref_clock = 0.0
 
@@ -755,37 +637,44 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
             after = session.items[k].rest_after_s
             rest(session.rest_between_items_s if after is None else after)
     rest(session.rest_end_s)
-    segs = tuple(segments)
+    return tuple(segments)
 
-    # the whole session, verified densely against the session's limits
-    t1 = time.perf_counter()
-    first = next(s.plan for s in segs if s.plan is not None)
-    session_ex = first.exercise.model_copy(update={"limits": LimitOverrides.model_validate(
-        session.limits.overrides()), "speed_limit": session.speed_limit})
-    limits = with_patient_limits(session_ex.limits_for(robot.limits), patient)
-    problem = OcpProblem(
-        robot=robot, reference=_JoinedReference(segs), mode="track", limits=limits,
-        rom=patient.angle_bounds(), load=load, stiffness=patient.ankle.stiffness,
-        damping=patient.ankle.damping, options=OcpOptions(), key=f"session|{session.name}",
-        ankle=ankle_target(patient, session.pivot or "platform", patient.ankle.axes is not None))
-    trajectory = SessionTrajectory(segs)
-    _check_joins(segs, session)
-    try:
-        verification = verify(problem, trajectory, session.rate)
-    except VerificationError as exc:
-        raise VerificationError(f"{session.source}: the whole session ({session.name}) against"
-                                f" the session's limits: {exc}", violations=exc.violations
-                                ) from None
-    t_verify = time.perf_counter() - t1
 
-    t2 = time.perf_counter()
-    sp, stop = stream_for(problem, verification.dense)
-    t_smooth = time.perf_counter() - t2
-    return SessionPlan(session, patient, segs,
-                       tuple(RepetitionPlan(k, s, p) for (k, s), p in planned.items()),
-                       problem, verification, sp, stop, time.perf_counter() - t_start,
-                       {"plan_repetitions": t_plan, "verify_session": t_verify,
-                        "setpoints": t_smooth})
+def _segment_at(segments: tuple[Segment, ...], time: float) -> Segment:
+    """The segment of the timeline a session time (s) falls in (the last at its end)."""
+    return next((g for g in segments if time < g.start + g.duration), segments[-1])
+
+
+def _replans(segments: tuple[Segment, ...], exc: VerificationError
+             ) -> dict[tuple[int, float], tuple[dict[str, float], list[dict[str, Any]]]] | None:
+    """The repetitions to re-plan, with their raised back-off, for the limits a check of
+    the whole session (or its stream) found passed; None where one cannot be backed off
+    (it falls in a rest, or the OCP has no rows for it)."""
+    groups: dict[tuple[int, float], tuple[Plan, list[Margin]]] = {}
+    for m in passed(exc.violations):
+        seg = _segment_at(segments, m.time)
+        if seg.plan is None or seg.item is None:
+            return None
+        groups.setdefault((seg.item, seg.scale), (seg.plan, []))[1].append(m)
+    out = {key: raised_backoff(plan.problem, ms, "session", plan.backoff.rounds,
+                               plan.verification.margins) for key, (plan, ms) in groups.items()}
+    return None if not out or None in out.values() else out  # type: ignore[return-value]
+
+
+def _item_error(session: SessionConfig, segments: tuple[Segment, ...],
+                exc: VerificationError) -> VerificationError:
+    """The error of a session that fails a check of the whole (or of its stream), naming
+    the item, the repetition and the time within it where the first limit is passed."""
+    times = [v["time"] for v in exc.violations if v.get("time") is not None]
+    where, seg = "", _segment_at(segments, min(times)) if times else None
+    if seg is not None and seg.item is not None:
+        where = (f"items[{seg.item}] ({session.items[seg.item].label()}, repetition"
+                 f" {seg.repetition + 1} at {100 * seg.scale:.0f} %,"
+                 f" {min(times) - seg.start:.3f} s into it): ")
+    elif seg is not None:
+        where = f"the rest from {seg.start:.3f} s to {seg.start + seg.duration:.3f} s: "
+    return type(exc)(f"{session.source}: session {session.name}: {where}{exc}",
+                     violations=exc.violations)
 
 
 def _check_joins(segments: tuple[Segment, ...], session: SessionConfig) -> None:

@@ -304,7 +304,7 @@ def test_misalignment_limit_binds_in_track(patient_file, pivot, transcription) -
                                            [0.0, 0.0, 1.0])
     worst = np.linalg.norm(ankle - target, axis=1).max()
     assert 0.995 * bound <= worst <= bound  # active within 0.5 %, never beyond
-    assert rp.setpoints.margins["ankle_misalignment_max"] >= 0  # the stream's own check
+    assert rp.setpoints.margins["ankle_misalignment_max"].margin >= 0  # the stream's own
     assert rp.plan.deviation()["max_abs"][2] > 0.01  # the plan left the reference to meet it
 
 
@@ -345,16 +345,17 @@ def test_stream_recheck_refuses_a_misaligned_stream(patient_file) -> None:
     limits = rp.plan.problem.limits.model_copy(update={"ankle_misalignment_max": 0.9 * worst})
     from prs3opt.pipeline import ankle_track
 
-    track = ankle_track(rp.plan.problem, rp.plan.dense)
+    track = ankle_track(rp.plan.problem, rp.plan.dense, rp.plan.solution.trajectory, sp.t)
     check = recheck_stream(rp.plan.problem.robot, sp.t, sp.H, sp.dH, sp.ddH,
                            load=rp.plan.problem.load, limits=limits, ankle=track)
-    bad = [v for v in check.violations if v["limit"] == "ankle_misalignment_max"]
-    assert bad and bad[0]["value"] > 0.9 * worst
+    bad = [m for m in check.violations if m.name == "ankle_misalignment_max"]
+    assert bad and bad[0].value > 0.9 * worst and bad[0].count > 0
     stream_ankle = _numpy_ankle(check.q, CENTRE)  # from the stream's forward kinematics
     own = np.linalg.norm(stream_ankle - track.targets(sp.t), axis=1)
-    assert 0.9 * worst - check.margins["ankle_misalignment_max"] == pytest.approx(own.max(),
-                                                                                rel=1e-9)
-    assert bad[0]["value"] == pytest.approx(own[bad[0]["sample"]], rel=1e-9)
+    assert 0.9 * worst - check.margins["ankle_misalignment_max"].margin == pytest.approx(
+        own.max(), rel=1e-9)
+    assert bad[0].value == pytest.approx(own[bad[0].index], rel=1e-9)
+    assert bad[0].count == int((own > 0.9 * worst + bad[0].tolerance).sum())
 
 
 def test_report_says_it_in_mm(patient_file) -> None:

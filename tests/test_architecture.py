@@ -58,7 +58,7 @@ LAYERS = (
                          "prs3opt.control_plots", "prs3opt.plotting")),
     ("report", ("prs3opt.report",)),
     ("pipeline", ("prs3opt.pipeline",)),
-    ("therapy", ("prs3opt.session", "prs3opt.programme")),
+    ("therapy", ("prs3opt.session", "prs3opt.session_trajectory", "prs3opt.programme")),
     ("writer", ("prs3opt.outputs",)),
     ("identification", ("prs3opt.identification",)),
     ("batch", ("prs3opt.batch",)),

@@ -5,11 +5,12 @@ The ankle centre A(q) = p + R c (:mod:`prs3opt.model.ankle`) belongs at
 T(t) = c + (0, 0, z_off(t)), z_off the reference's height offset. The limit
 ``ankle_misalignment_max`` bounds |A - T|:
 
-- in ``track`` as one row per check point, |A(q) - T(t)|^2 <= (m (1 - BACKOFF))^2 (smooth;
-  :data:`BACKOFF`),
-  at the nodes, the interval midpoints and quarters (the block ``ankle_misalignment_max`` of
-  :mod:`prs3opt.ocp.rows`); the plan may leave the reference to meet it, by lowering the
-  tilt (the horizontal part) or moving z (the vertical part);
+- in ``track`` as one row per check point, |A(q) - T(t)|^2 <= m_b^2 (smooth), m_b the bound
+  backed off as every limit's (:func:`prs3opt.limits.backed_off`, the problem's back-off for
+  ``ankle_misalignment_max``, raised where the dense check or the stream finds it passed,
+  :mod:`prs3opt.plan`), at the nodes and every eighth of an interval (the block
+  ``ankle_misalignment_max`` of :mod:`prs3opt.ocp.rows`); the plan may leave the reference
+  to meet it, by lowering the tilt (the horizontal part) or moving z (the vertical part);
 - in the path modes the path is kept, so A(t) is the path's: it is checked along the whole
   reference before the solve (:func:`check_ankle`), and a path that needs more is refused
   with what it needs.
@@ -33,16 +34,11 @@ from prs3opt.model.ankle import ankle_function, ankle_positions, misalignment_pa
 if TYPE_CHECKING:
     from prs3opt.ocp.problem import OcpProblem
 
-__all__ = ["BLOCK", "BACKOFF", "misalignment_rows", "tracking_deviation", "check_ankle"]
+__all__ = ["BLOCK", "misalignment_rows", "tracking_deviation", "reference_misalignment",
+           "check_ankle"]
 
 #: The name of the misalignment's block of rows (the limit's key).
 BLOCK = "ankle_misalignment_max"
-#: Relative back-off of the misalignment bound in the NLP. The limit binds over whole
-#: stretches of a track plan, and between its check points (every quarter interval) the
-#: misalignment bulges past them by up to 3.6e-4 of the bound (measured on the shipped
-#: dorsiflexion_plantarflexion exercise at 15 mm): the bound is met on the dense grid with
-#: this back-off.
-BACKOFF = 1e-3
 
 
 def misalignment_rows(problem: OcpProblem, q: Any, t: Any) -> Any:
@@ -74,6 +70,21 @@ def _up(v: float) -> float:
     return float(np.ceil(v / e) * e)
 
 
+def reference_misalignment(problem: OcpProblem, t: np.ndarray, q: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The misalignment of poses of the reference (NumPy): (total, horizontal, vertical),
+    (N,) each, m, at reference times t (s, (N,)) and poses q ((N, 3)), the ankle centre
+    from the robot's parasitic motion there and its target from the reference's height
+    offset (zeros without an ankle)."""
+    t = np.asarray(t, dtype=float).reshape(-1)
+    q = np.asarray(q, dtype=float).reshape(-1, 3)
+    if problem.ankle is None:
+        return (np.zeros(t.size),) * 3
+    k = problem.robot.inverse_kinematics(q[:, 0], q[:, 1], q[:, 2])
+    ankle = ankle_positions(k.x, k.y, q, k.gamma, problem.ankle.centre)
+    return misalignment_parts(ankle, problem.ankle.targets(problem.reference.height_offset(t)))
+
+
 def check_ankle(problem: OcpProblem, t: np.ndarray, q: np.ndarray) -> None:
     """Refuse a reference whose ankle centre must pass ``ankle_misalignment_max``: along the
     whole path in the path modes (the path is kept), at the start and end poses in ``track``
@@ -98,10 +109,7 @@ def check_ankle(problem: OcpProblem, t: np.ndarray, q: np.ndarray) -> None:
     if problem.ankle is None or bound is None:
         return
     idx = np.arange(t.size) if problem.is_path_mode else np.array([0, t.size - 1])
-    k = problem.robot.inverse_kinematics(q[idx, 0], q[idx, 1], q[idx, 2])
-    ankle = ankle_positions(k.x, k.y, q[idx], k.gamma, problem.ankle.centre)
-    targets = problem.ankle.targets(problem.reference.height_offset(t[idx]))
-    total, horizontal, vertical = misalignment_parts(ankle, targets)
+    total, horizontal, vertical = reference_misalignment(problem, t[idx], q[idx])
     if not (total > bound).any():
         return
     w = int(np.argmax(total))
