@@ -22,11 +22,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import PAPER, rot_xyz
 
 from prs3opt.cli import main
 from prs3opt.config import load_patient_config, load_robot_config
 from prs3opt.exercise import PlanningExercise
 from prs3opt.limits import LIMITS, RELATIVE_TOLERANCE, passed
+from prs3opt.model.ankle import ankle_positions
 from prs3opt.model.robot import load_robot
 from prs3opt.oracles.prototype import Prototype
 from prs3opt.outputs import robot_plan_files
@@ -286,6 +288,69 @@ def _code_values(key: str, table: dict[str, np.ndarray], q: np.ndarray,
         return np.linalg.norm(ROBOT.slider_motion(q, dq, np.zeros_like(q)).omega, axis=1)
     v = ROBOT.workspace_values(q)[key]
     return np.abs(v) if LIMITS[key].symmetric else v
+
+
+# ---------------------------------------------------------------------- the patient's ankle
+#: A tilt with a rise, held: the ankle centre's target rises with the reference's z (pivot:
+#: platform), and the tilt drags the centre away from it (R c and the parasitic x, y).
+ANKLE_TILT = {"type": "sequence", "parts": [
+    {"type": "ramp", "duration": 0.4, "to": [0.005, 0.1, 0.12]}, {"type": "hold", "duration": 0.2},
+    {"type": "ramp", "duration": 0.4, "to": [0.0, 0.0, 0.0]}]}
+
+
+def _closed_form_ankle(q: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """A = p + R c at poses q (N, 3), NumPy: MODEL.md's closed-form parasitic motion
+    (gamma = atan2(-sin a sin b, cos a + cos b), x = r (R_00 - R_11) / 2, y = -r R_10) and
+    R = Rx Ry Rz(gamma) typed element by element (conftest)."""
+    a, b = q[:, 1], q[:, 2]
+    rot = rot_xyz(a, b, np.arctan2(-np.sin(a) * np.sin(b), np.cos(a) + np.cos(b)))
+    x = 0.5 * PAPER["r"] * (rot[:, 0, 0] - rot[:, 1, 1])
+    y = -PAPER["r"] * rot[:, 1, 0]
+    return np.column_stack([x, y, q[:, 0]]) + rot @ centre
+
+
+def _misalignment(ankle: np.ndarray, centre: np.ndarray, z_off: np.ndarray) -> np.ndarray:
+    """|A - (c + z_off e_z)|, (N,), m."""
+    return np.linalg.norm(ankle - centre - np.outer(z_off, [0.0, 0.0, 1.0]), axis=1)
+
+
+def test_exported_plans_and_streams_meet_the_ankle_misalignment_limit(proto) -> None:
+    """ankle_misalignment_max, bound at 80 % of what the reference needs, in track: the
+    largest misalignment of plan.csv and of setpoints.csv, from their poses and MODEL.md's
+    closed form alone, lies within 1e-9 relative of the bound, never beyond it."""
+    key = "ankle_misalignment_max"
+    centre = np.array([0.0, 0.0, 0.08])  # configs/patients/default.yaml's ankle.centre
+    assert load_patient_config("default").ankle.position == tuple(centre)
+    ex = _exercise("track", ANKLE_TILT)
+    ref = ex.build_reference()
+    t_ref = np.linspace(0.0, ref.duration, int(ref.duration * 20000) + 1)
+    q_ref = ref.evaluate(t_ref)[0]
+    need = _misalignment(_closed_form_ankle(q_ref, centre), centre, q_ref[:, 0]).max()
+    bound = float(0.8 * need)
+    rp = prepare(ex, limits={key: bound})
+    files = robot_plan_files(rp, figures=False)
+    plan, stream = _table(files["plan.csv"]), _table(files["setpoints.csv"])
+
+    # plan.csv: its ankle columns pick the samples; the closed form at its poses judges
+    q, z_off = _cols(plan, "z", "alpha", "beta"), plan["z_ref"]  # track: z_off = z_ref(t)
+    column = _misalignment(_cols(plan, "ankle_x", "ankle_y", "ankle_z"), centre, z_off)
+    _check(key, bound, column,
+           lambda i: _misalignment(_closed_form_ankle(q[i], centre), centre, z_off[i]))
+
+    # setpoints.csv: at the plan's own 1 kHz times (track: the plan's duration is the
+    # reference's, 1 s), its forward-kinematics poses, checked by the prototype's heights
+    ts = stream["t"]
+    assert ts.size == plan["t"].size and np.abs(ts - plan["t"]).max() < 1e-12
+    qs, hs = _cols(stream, "z", "alpha", "beta"), _cols(stream, "H1", "H2", "H3")
+    sub = np.arange(0, ts.size, 50)
+    assert np.abs(proto.solve_pose(*qs[sub].T).H - hs[sub]).max() < 1e-10
+    k = ROBOT.inverse_kinematics(*qs.T)
+    code = _misalignment(ankle_positions(k.x, k.y, qs, k.gamma, centre), centre, z_off)
+    _check(key, bound, code,
+           lambda i: _misalignment(_closed_form_ankle(qs[i], centre), centre, z_off[i]))
+    # the stream's own re-check judged the same limit, and found it met
+    assert not rp.setpoints.margins[key].violated
+    assert rp.setpoints.margins[key].value == pytest.approx(code.max(), rel=1e-7)
 
 
 # ---------------------------------------------------------------------- the stream

@@ -100,6 +100,8 @@ class OcpProblem:
         elif given and (tuple(self.stiffness), tuple(self.damping)) != (
                 tuple(self.load.stiffness), tuple(self.load.damping)):
             raise ValueError("the ankle's stiffness and damping are given twice, differently")
+        if self.ankle is None and getattr(self.limits, "ankle_misalignment_max", None) is not None:
+            raise ValueError("ankle_misalignment_max needs the patient's ankle centre (ankle=)")
 
     def backoff_of(self, key: str) -> float:
         """The relative back-off of one limit's bound (a key of :data:`prs3opt.limits.LIMITS`)."""
