@@ -33,7 +33,6 @@ import json
 import multiprocessing
 import os
 import socket
-import sys
 import time
 import traceback
 from collections.abc import Iterator, Sequence
@@ -45,6 +44,7 @@ from typing import Any
 
 from prs3opt.exceptions import ConfigError, Prs3Error
 from prs3opt.interrupts import checkpoint
+from prs3opt.progress import phase, scope, steps
 
 __all__ = ["BatchJob", "BatchResult", "SUMMARY_COLUMNS", "discover", "jobs_for", "run_job",
            "executor", "plan_batch"]
@@ -340,7 +340,9 @@ def plan_batch(targets: str | Path | Sequence[str | Path], out_dir: str | Path, 
     mode : str, optional
         Override the exercises' mode.
     progress : bool
-        Show a progress bar on stderr (tqdm, terminal only).
+        Report each job as it ends to the installed :class:`~prs3opt.progress.Progress`
+        (the command line's), or, when none is installed, to a live bar on a terminal
+        (stdout); False: report nothing.
 
     Returns
     -------
@@ -351,20 +353,25 @@ def plan_batch(targets: str | Path | Sequence[str | Path], out_dir: str | Path, 
     ConfigError
         When a target matches no file, or the scheduler cannot be reached.
     """
-    from tqdm import tqdm
+    with scope("batch", progress):
+        return _plan_batch(targets, Path(out_dir), workers=workers, scheduler=scheduler,
+                           patients=patients, intervals=intervals, mode=mode)
 
+
+def _plan_batch(targets: str | Path | Sequence[str | Path], out: Path, *,
+                workers: int | None, scheduler: str | None, patients: Sequence[str],
+                intervals: int | None, mode: str | None) -> BatchResult:
+    """:func:`plan_batch`, reporting each job to the installed progress as it ends."""
     from prs3opt.io import FolderWriter
 
     t0 = time.perf_counter()
-    out = Path(out_dir)
     jobs = jobs_for(targets, patients=patients, intervals=intervals, mode=mode)
     records: dict[str, dict[str, Any]] = {}
     with FolderWriter(out, command="batch") as writer:
         with executor(workers, scheduler) as (ex, what, n):
+            phase(f"{len(jobs)} jobs on {what}")
             futures = {ex.submit(run_job, job): job for job in jobs}
-            bar = tqdm(total=len(jobs), desc="batch", unit="plan", file=sys.stderr,
-                       disable=None if progress else True)
-            try:
+            with steps("jobs", len(jobs)) as bar:
                 for fut in as_completed(futures):
                     job = futures[fut]
                     rec = _record(fut, job)
@@ -375,10 +382,10 @@ def plan_batch(targets: str | Path | Sequence[str | Path], out_dir: str | Path, 
                         rec["out"] = str(out / job.name)
                         checkpoint("batch_job")
                     records[job.name] = rec
-                    bar.update(1)
-                    bar.set_postfix_str(f"{job.name}: {rec['status']}")
-            finally:
-                bar.close()
+                    took = rec.get("planning_time_s")
+                    bar.done(f"{job.name}: {rec['status']}"
+                             + (f" in {took:.1f} s" if took is not None else ""))
+        phase("writing summary.csv and summary.json, then the folder")
         ordered = [records[j.name] for j in jobs]
         result = BatchResult(ordered, out, time.perf_counter() - t0, n, what)
         for name, data in _summary_files(result).items():

@@ -248,13 +248,22 @@ def _print_plan_summary(args: argparse.Namespace, rp, written: dict) -> None:
     print(f"wrote {len(written)} files into {_out(args)}")
 
 
+def _progress(args: argparse.Namespace, title: str):
+    """The command's progress display (:mod:`prs3opt.progress`): a live bar on a terminal,
+    one line per phase on stdout otherwise; none with ``--no-progress``."""
+    from prs3opt.progress import Progress, reporting
+
+    return reporting(None if getattr(args, "no_progress", False) else Progress(title))
+
+
 def _write_plan_command(args: argparse.Namespace, servo: bool) -> int:
     from prs3opt.outputs import write_robot_plan
     from prs3opt.pipeline import prepare
 
     ex, opts = _plan_options(args)
-    rp = prepare(ex, servo=servo, **opts)
-    written = write_robot_plan(rp, _out(args), diagnostics=args.diagnostics)
+    with _progress(args, f"{args.command} {ex.name}"):
+        rp = prepare(ex, servo=servo, **opts)
+        written = write_robot_plan(rp, _out(args), diagnostics=args.diagnostics)
     _print_plan_summary(args, rp, written)
     if rp.servo is not None and not rp.servo.ok:
         args.refusal = ("servo: the design does not meet its target or a drive saturates;"
@@ -288,13 +297,16 @@ def cmd_session(args: argparse.Namespace) -> int:
         given = cli_limits(args.limit, load_robot_config(session.robot_path()))
         session = session.model_copy(update={"limits": LimitOverrides.model_validate(
             combine_overrides(session.limits.overrides(), given))})
-    sp = plan_session(session, intervals=intervals, progress=not args.no_progress)
-    written = write_session_plan(sp, _out(args), pdf=not args.no_pdf,
-                                 diagnostics=args.diagnostics)
+    with _progress(args, f"session {session.name}"):
+        sp = plan_session(session, intervals=intervals)
+        written = write_session_plan(sp, _out(args), pdf=not args.no_pdf,
+                                     diagnostics=args.diagnostics)
     rep = session_report(sp)
+    reps = sum(i["repetitions"] for i in rep["items"])
+    plans = sum(len(i["plans"]) for i in rep["items"])
     print(f"planned session {rep['session']} for {rep['patient']['name']}"
           f" ({rep['patient']['side']} foot): {len(rep['items'])} items,"
-          f" {sum(len(i['plans']) for i in rep['items'])} repetitions planned,"
+          f" {reps} repetitions ({plans} distinct plans),"
           f" duration {sp.duration:.1f} s, planned in {sp.planning_time:.1f} s")
     for it in rep["items"]:
         print(f"  {it['item']}. {it['name']}: {it['repetitions']} repetitions at"
@@ -324,10 +336,10 @@ def cmd_batch(args: argparse.Namespace) -> int:
             load_patient_config(patient)
         except ConfigError as exc:
             raise ConfigError(f"--patient {patient}: {exc}") from None
-    result = plan_batch(args.targets, _out(args), workers=workers,
-                        scheduler=scheduler, patients=args.patient or (),
-                        intervals=intervals, mode=args.mode,
-                        progress=not args.no_progress)
+    with _progress(args, "batch"):
+        result = plan_batch(args.targets, _out(args), workers=workers,
+                            scheduler=scheduler, patients=args.patient or (),
+                            intervals=intervals, mode=args.mode)
     ok = len(result.records) - len(result.failed)
     print(f"batch: {ok} of {len(result.records)} plans succeeded in {result.wall_time:.1f} s"
           f" on {result.scheduler}")
@@ -487,6 +499,7 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "plan":
             pl.add_argument("--servo", action="store_true",
                             help="also design the servo and simulate the closed loop")
+        pl.add_argument("--no-progress", action="store_true", help="no progress display")
     se = add("session", cmd_session, "plan a therapy session into one verified plan and report",
              "session", "session YAML file (or a name under configs/sessions)",
              "output folder")
@@ -495,7 +508,7 @@ def build_parser() -> argparse.ArgumentParser:
     se.add_argument("--limit", action="append", type=limit_item, metavar="KEY=VALUE",
                     help=limit_help)
     se.add_argument("--no-pdf", action="store_true", help="do not write report.pdf")
-    se.add_argument("--no-progress", action="store_true", help="no progress bar")
+    se.add_argument("--no-progress", action="store_true", help="no progress display")
     ba = sub.add_parser("batch", help="plan many exercises, sessions or patients in parallel",
                         description=cmd_batch.__doc__)
     ba.add_argument("targets", nargs="+", metavar="DIR_OR_GLOB",
@@ -511,7 +524,7 @@ def build_parser() -> argparse.ArgumentParser:
     ba.add_argument("--intervals", type=scalar, help=intervals_help)
     ba.add_argument("--mode", choices=["track", "time_optimal", "shaped"],
                     help="override the exercises' mode")
-    ba.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ba.add_argument("--no-progress", action="store_true", help="no progress display")
     ba.set_defaults(func=cmd_batch)
     mj = add("export-mjcf", cmd_export_mjcf, "write the MuJoCo model of a robot", "robot",
              "robot name or file", "output .xml file")

@@ -23,6 +23,7 @@ from typing import Any
 from prs3opt.diagnostics import Diagnostics
 from prs3opt.io import csv_text, figure_png, json_text, write_folder
 from prs3opt.plan import Plan, dense_csv
+from prs3opt.progress import phase
 from prs3opt.report import exercise_report, render_outputs, session_report
 
 __all__ = [
@@ -80,6 +81,7 @@ def plan_files(plan: Plan, *, figures: bool = True, diagnostics: Diagnostics | N
 
     files = {"plan.csv": plan.csv_text().encode()}
     if figures:
+        phase("drawing the figures")
         files.update(_figures(lambda: plan_figures(plan), PLAN_DPI))
     files["report.json"] = report_json(plan.report(), diagnostics)
     return files
@@ -112,6 +114,7 @@ def robot_plan_files(rp: Any, *, figures: bool = True, diagnostics: Diagnostics 
     files = {"plan.csv": rp.plan.csv_text().encode(),
              "setpoints.csv": _setpoints_csv(rp.setpoints)}
     if figures:
+        phase("drawing the figures")
         files.update(_figures(lambda: plan_figures(rp.plan), PLAN_DPI))
     if rp.servo is not None:
         files.update(servo_files(rp.servo))
@@ -129,7 +132,8 @@ def exercise_files(rp: Any, *, pdf: bool = True, notes: list[str] | None = None,
              "setpoints.csv": _setpoints_csv(rp.setpoints)}
     if rp.servo is not None:
         files.update(servo_files(rp.servo))
-    files.update(render_outputs(rp.plan, rep, pdf=pdf))
+    phase("drawing the figures and the report (HTML" + (", PDF)" if pdf else ")"))
+    files.update(render_outputs(rp.plan, rep, pdf=pdf, diagnostics=diagnostics))
     files["report.json"] = report_json(rep, diagnostics)
     return files
 
@@ -141,7 +145,9 @@ def session_files(sp: Any, *, figures: bool = True, pdf: bool = True,
     rep = session_report(sp)
     files = {"plan.csv": dense_csv(sp.dense).encode(),
              "setpoints.csv": _setpoints_csv(sp.setpoints)}
-    files.update(render_outputs(sp, rep, figures=figures, pdf=pdf))
+    phase(("drawing the figures and " if figures else "rendering ")
+          + "the report (HTML" + (", PDF)" if pdf else ")"))
+    files.update(render_outputs(sp, rep, figures=figures, pdf=pdf, diagnostics=diagnostics))
     files["report.json"] = report_json(rep, diagnostics)
     return files
 
@@ -167,6 +173,12 @@ def programme_files(programme: Any) -> dict[str, bytes]:
 
 
 # ====================================================================== writing
+def _write(out_dir: str | Path, files: dict[str, bytes], command: str) -> dict[str, Path]:
+    """Hand rendered files to the one writer (:func:`prs3opt.io.write_folder`), saying so."""
+    phase(f"writing {len(files)} files into {out_dir}")
+    return write_folder(out_dir, files, command=command)
+
+
 def write_plan(plan: Plan, out_dir: str | Path, *, figures: bool = True) -> dict[str, Path]:
     """Write plan.csv, the figures and report.json of a plan as the folder ``out_dir``.
 
@@ -180,15 +192,15 @@ def write_plan(plan: Plan, out_dir: str | Path, *, figures: bool = True) -> dict
     OutputError
         The folder cannot be written or holds files prs3opt did not write; it is unchanged.
     """
-    return write_folder(out_dir, plan_files(plan, figures=figures), command="plan")
+    return _write(out_dir, plan_files(plan, figures=figures), "plan")
 
 
 def write_robot_plan(rp: Any, out_dir: str | Path, *, figures: bool = True,
                      diagnostics: Diagnostics | None = None) -> dict[str, Path]:
     """Write what ``prs3opt plan`` writes (:func:`robot_plan_files`) as the folder
     ``out_dir`` (see :func:`write_plan`)."""
-    return write_folder(out_dir, robot_plan_files(rp, figures=figures,
-                                                  diagnostics=diagnostics), command="plan")
+    return _write(out_dir, robot_plan_files(rp, figures=figures, diagnostics=diagnostics),
+                  "plan")
 
 
 def write_exercise_report(rp: Any, out_dir: str | Path, *, pdf: bool = True,
@@ -196,25 +208,25 @@ def write_exercise_report(rp: Any, out_dir: str | Path, *, pdf: bool = True,
                           diagnostics: Diagnostics | None = None) -> dict[str, Path]:
     """Write a planned exercise with its report (:func:`exercise_files`) as the folder
     ``out_dir`` (see :func:`write_plan`)."""
-    return write_folder(out_dir, exercise_files(rp, pdf=pdf, notes=notes,
-                                                diagnostics=diagnostics), command="exercise")
+    return _write(out_dir, exercise_files(rp, pdf=pdf, notes=notes, diagnostics=diagnostics),
+                  "exercise")
 
 
 def write_session_plan(sp: Any, out_dir: str | Path, *, figures: bool = True, pdf: bool = True,
                        diagnostics: Diagnostics | None = None) -> dict[str, Path]:
     """Write a planned session (:func:`session_files`) as the folder ``out_dir`` (see
     :func:`write_plan`)."""
-    return write_folder(out_dir, session_files(sp, figures=figures, pdf=pdf,
-                                               diagnostics=diagnostics), command="session")
+    return _write(out_dir, session_files(sp, figures=figures, pdf=pdf,
+                                         diagnostics=diagnostics), "session")
 
 
 def write_servo(report: Any, out_dir: str | Path) -> dict[str, Path]:
     """Write servo.json and the servo figures (:func:`servo_files`) as the folder
     ``out_dir`` (see :func:`write_plan`)."""
-    return write_folder(out_dir, servo_files(report), command="servo")
+    return _write(out_dir, servo_files(report), "servo")
 
 
 def write_programme(programme: Any, out_dir: str | Path) -> dict[str, Path]:
     """Write programme.csv, programme.json and programme.png as the folder ``out_dir``
     (see :func:`write_plan`)."""
-    return write_folder(out_dir, programme_files(programme), command="programme")
+    return _write(out_dir, programme_files(programme), "programme")

@@ -21,6 +21,7 @@ import numpy as np
 from prs3opt.exceptions import Prs3Error, SetpointError
 from prs3opt.interrupts import checkpoint
 from prs3opt.plan import Plan, plan_exercise
+from prs3opt.progress import phase
 from prs3opt.stream import (
     SafeStopEnvelope,
     Setpoints,
@@ -40,6 +41,14 @@ class RobotPlan:
     setpoints: Setpoints
     safe_stop: SafeStopEnvelope
     servo: Any = None  # prs3opt.servo.ServoReport when the servo step ran
+
+    def __repr__(self) -> str:
+        """The plan's and the stream's one-line reprs, the worst safe stop and the servo."""
+        stop = self.safe_stop
+        servo = "" if self.servo is None else (
+            f", servo {'meets' if self.servo.ok else 'MISSES'} its target")
+        return (f"<RobotPlan {self.plan!r}, {self.setpoints!r}, worst safe stop"
+                f" {1e3 * stop.duration:.0f} ms over {1e3 * stop.distance:.2f} mm{servo}>")
 
     def report(self) -> dict[str, Any]:
         """report.json: the plan's report with the setpoints, the safe stop and the servo."""
@@ -124,11 +133,13 @@ def prepare(source: Any, *, servo: bool = False, **plan_options: Any) -> RobotPl
     checkpoint("plan")
     plan = plan_exercise(source, **plan_options)
     checkpoint("setpoints")
+    phase("making the setpoint stream (Ruckig), re-checking it, and its safe stop")
     sp, stop = setpoints_for(plan)
     study = None
     if servo:
         from prs3opt.servo import servo_study
 
+        phase("designing the servo and simulating the closed loop")
         study = servo_study(plan.problem.robot, sp, plan.problem.load)
     checkpoint("planned")
     return RobotPlan(plan, sp, stop, study)

@@ -30,15 +30,27 @@ from prs3opt.exercise import (
 from prs3opt.model.load import Load
 from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, OcpSolution, check_feasibility, solve_ocp
+from prs3opt.progress import phase
 from prs3opt.verify import Verification, verify
 
-__all__ = ["Plan", "CSV_COLUMNS", "dense_csv", "plan_exercise", "build_problem"]
+__all__ = ["Plan", "CSV_COLUMNS", "CSV_UNITS", "dense_table", "dense_csv", "dense_dataframe",
+           "plan_exercise", "build_problem"]
 
 #: The columns of plan.csv, in order (the first 25 are fixed by the issue).
 CSV_COLUMNS = (
     "t,z,alpha,beta,dz,dalpha,dbeta,ddz,ddalpha,ddbeta,x,y,gamma,H1,H2,H3,dH1,dH2,dH3,"
     "ddH1,ddH2,ddH3,F1,F2,F3,dddH1,dddH2,dddH3,omega,z_ref,alpha_ref,beta_ref,progress"
 ).split(",")
+
+#: The SI unit of every column of plan.csv (and of :meth:`Plan.to_dataframe`).
+CSV_UNITS: dict[str, str] = {
+    "t": "s", "z": "m", "alpha": "rad", "beta": "rad", "dz": "m/s", "dalpha": "rad/s",
+    "dbeta": "rad/s", "ddz": "m/s^2", "ddalpha": "rad/s^2", "ddbeta": "rad/s^2", "x": "m",
+    "y": "m", "gamma": "rad", **{f"H{i}": "m" for i in (1, 2, 3)},
+    **{f"dH{i}": "m/s" for i in (1, 2, 3)}, **{f"ddH{i}": "m/s^2" for i in (1, 2, 3)},
+    **{f"F{i}": "N" for i in (1, 2, 3)}, **{f"dddH{i}": "m/s^3" for i in (1, 2, 3)},
+    "omega": "rad/s", "z_ref": "m", "alpha_ref": "rad", "beta_ref": "rad", "progress": "s",
+}
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,13 +137,94 @@ class Plan:
         """plan.csv as text (header then one row per dense sample, :func:`dense_csv`)."""
         return dense_csv(self.dense)
 
+    def to_dataframe(self) -> Any:
+        """The plan on its dense grid as a :class:`pandas.DataFrame`.
 
-def dense_csv(d: Any) -> str:
-    """plan.csv of dense samples: the columns of :data:`CSV_COLUMNS`, one row per sample."""
+        Returns
+        -------
+        pandas.DataFrame
+            One row per dense sample with the columns of plan.csv (:data:`CSV_COLUMNS`) in
+            SI units: the time ``t`` (s), the pose, its rates, the parasitic motion, the
+            sliders and their forces (N), the foot plate's angular speed and the reference.
+            ``df.attrs["units"]`` maps every column to its unit (:data:`CSV_UNITS`).
+
+        Examples
+        --------
+        >>> from prs3opt import plan_exercise  # doctest: +SKIP
+        >>> df = plan_exercise("circumduction").to_dataframe()  # doctest: +SKIP
+        >>> df.attrs["units"]["F1"], df["F1"].max()  # doctest: +SKIP
+        ('N', 39.4...)
+        """
+        df = dense_dataframe(self.dense)
+        df.attrs.update({"exercise": self.exercise.name, "mode": self.mode})
+        return df
+
+    def __repr__(self) -> str:
+        """One line: exercise, mode, durations, patient, solver and tightest limit."""
+        s, d = self.solution, self.dense
+        rate = (d.t.size - 1) / max(float(d.t[-1]), 1e-12)
+        rel = [(m.margin / abs(m.bound), k) for k, m in self.verification.margins.items()
+               if m.bound]
+        tight = f", tightest limit {min(rel)[1]} ({100 * min(rel)[0]:.1f} % margin)" if rel \
+            else ""
+        who = (f", patient {Path(str(self.exercise.patient)).stem}"
+               if self.exercise.patient else "")
+        return (f"<Plan {self.exercise.name!r}: {self.mode}, {self.duration:.2f} s (prescribed"
+                f" {self.problem.reference.duration:.2f} s){who}, IPOPT {s.status} in"
+                f" {s.iterations} iterations, {d.t.size} samples at {rate:.0f} Hz{tight}>")
+
+
+def dense_table(d: Any) -> np.ndarray:
+    """The dense samples as one array, a column per name of :data:`CSV_COLUMNS` (SI)."""
     cols = [d.t[:, None], d.q, d.dq, d.ddq, d.x[:, None], d.y[:, None], d.gamma[:, None],
             d.H, d.dH, d.ddH, d.F, d.dddH, np.linalg.norm(d.omega, axis=1)[:, None],
             d.q_ref, d.progress[:, None]]
-    table = np.hstack(cols)
+    return np.hstack(cols)
+
+
+def dense_dataframe(d: Any, segments: Any = None) -> Any:
+    """The dense samples as a :class:`pandas.DataFrame` (pandas is imported here only).
+
+    Parameters
+    ----------
+    d : DenseTrajectory
+        The samples.
+    segments : sequence of Segment, optional
+        A session's timeline (:class:`prs3opt.session.Segment`: ``kind``, ``start``,
+        ``item``, ``repetition``, ``scale``): adds each sample's ``part`` (``repetition`` or
+        ``rest``), ``item`` and ``repetition`` (counted from 1, missing in a rest) and
+        ``amplitude_percent`` (missing in a rest).
+
+    Returns
+    -------
+    pandas.DataFrame
+        The columns of plan.csv (:data:`CSV_COLUMNS`, SI), then the timeline's;
+        ``attrs["units"]`` maps every column to its unit (:data:`CSV_UNITS`).
+    """
+    import pandas as pd
+
+    df = pd.DataFrame(dense_table(d), columns=CSV_COLUMNS)
+    df.attrs["units"] = dict(CSV_UNITS)
+    if segments:
+        starts = np.array([s.start for s in segments])
+        k = np.clip(np.searchsorted(starts, d.t, side="right") - 1, 0, len(segments) - 1)
+        rep = np.array([s.kind == "repetition" for s in segments])[k]
+        df["part"] = pd.Categorical(np.where(rep, "repetition", "rest"),
+                                    categories=["repetition", "rest"])
+        for name in ("item", "repetition"):
+            v = np.array([0 if getattr(s, name) is None else getattr(s, name) + 1
+                          for s in segments])[k]
+            df[name] = pd.Series(v, dtype="Int64").where(rep)
+        amp = np.array([100.0 * s.scale for s in segments])[k]
+        df["amplitude_percent"] = np.where(rep, amp, np.nan)
+        df.attrs["units"].update({"part": "", "item": "", "repetition": "",
+                                  "amplitude_percent": "%"})
+    return df
+
+
+def dense_csv(d: Any) -> str:
+    """plan.csv of dense samples: the columns of :data:`CSV_COLUMNS`, one row per sample."""
+    table = dense_table(d)
     buf = io.StringIO()
     np.savetxt(buf, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="",
                fmt="%.10g")
@@ -248,12 +341,15 @@ def plan_exercise(source: str | Path | PlanningExercise, *, mode: str | None = N
     >>> round(plan.duration, 1)  # doctest: +SKIP
     """
     ex = source if isinstance(source, PlanningExercise) else load_exercise(source)
+    phase(f"setting up {ex.name}")
     problem, ex = build_problem(ex, mode=mode, robot=robot, limits=limits, intervals=intervals)
     if rate is not None:
         rate = validate_model(VerifyOptions, {"rate": rate}, file="rate argument").rate
     rate = rate or ex.verify.rate
+    phase(f"checking that {problem.mode} planning can meet every limit")
     check_feasibility(problem, rate=rate)
     previous = warm_start.solution if warm_start is not None else None
     solution = solve_ocp(problem, warm_start=previous)
+    phase(f"verifying every limit at {rate / 1e3:g} kHz ({solution.duration:.1f} s of motion)")
     verification = verify(problem, solution.trajectory, rate)
     return Plan(ex, problem, solution, verification)

@@ -4,16 +4,18 @@ Everything the report shows comes from the plan's report.json content (a dict), 
 HTML, the PDF and report.json never disagree:
 
 * the exercise or session in anatomical terms (dorsi/plantarflexion, inversion/eversion in
-  degrees, for the patient's side);
+  degrees, for the patient's side): a session's items, or a single exercise's prescription
+  (:func:`prescription_summary`);
 * the range of motion reached against the patient's working and anatomical limits;
-* the duration; the peak actuator forces against their limits;
-* every safety margin of the dense check;
-* warnings in plain language (:func:`plain_warnings`): a limit within 10 % of binding, a
-  range clipped to the patient's limit, a plan slowed down by a force or speed limit, a
-  setpoint stream lagging behind the plan, a tracking deviation;
+* the duration; the lowest and highest actuator forces against their limits;
+* every safety margin of the dense check, in plain words and units
+  (:mod:`prs3opt.report_text`);
+* warnings in plain language (:func:`plain_warnings`) and what the software libraries said
+  while the files were made; a green "no warnings" box only when there is none of either
+  and no limit is close;
 * the figures, as base64 PNG images inside the HTML file.
 
-The PDF (matplotlib's PdfPages) has a summary page and the same figures.
+The PDF (matplotlib's PdfPages) has a summary page with the same text and the same figures.
 
 This module renders: it plans nothing and writes nothing. :mod:`prs3opt.outputs` puts a
 command's rendered files together and hands them to the one writer (:mod:`prs3opt.io`).
@@ -25,12 +27,27 @@ import base64
 import datetime as _dt
 import html
 import io
+import textwrap
 from typing import Any
 
 import numpy as np
 
 from prs3opt.config import PatientConfig
-from prs3opt.units import DEG
+from prs3opt.report_text import (
+    BINDING,
+    CLOSE_TO_LIMIT,
+    DIRECTIONS,
+    MODES,
+    PLAIN,
+    is_close,
+    limit_description,
+    margin_text,
+    number,
+    percent,
+    plain_warnings,
+    relative_margin,
+)
+from prs3opt.units import DEG, platform_angles
 
 __all__ = [
     "CLOSE_TO_LIMIT",
@@ -38,6 +55,7 @@ __all__ = [
     "limit_description",
     "clinical_summary",
     "slider_summary",
+    "prescription_summary",
     "plain_warnings",
     "figure_images",
     "render_html",
@@ -47,87 +65,24 @@ __all__ = [
     "session_report",
 ]
 
-#: A limit whose margin is below this fraction of its bound is reported as close.
-CLOSE_TO_LIMIT = 0.10
-#: A limit whose margin is below this fraction of its bound counts as binding.
-BINDING = 0.01
-#: A setpoint stream lagging behind the plan by more than this (mm) is reported.
-LAG_DEVIATION_MM = 0.05
-#: Slower than the reference by more than this fraction counts as slowed down.
-SLOWED = 0.02
-
-_DIRECTIONS = ("dorsiflexion", "plantarflexion", "inversion", "eversion")
-_PLAIN = {
-    "dorsiflexion": "dorsiflexion (toes up)", "plantarflexion": "plantarflexion (toes down)",
-    "inversion": "inversion (sole inward)", "eversion": "eversion (sole outward)",
-}
-
-
-# ====================================================================== words
-def _rom_direction(name: str, side: str) -> str:
-    axis, end = name.removeprefix("range_of_motion_").split("_")
-    if axis == "beta":
-        return "plantarflexion" if end == "max" else "dorsiflexion"
-    right = side == "right"
-    return ("inversion" if (end == "max") == right else "eversion")
-
-
-def limit_description(name: str, side: str = "right") -> str:
-    """A limit's name in plain words."""
-    if name.startswith("force_max_"):
-        return f"the pushing force of actuator {name[-1]}"
-    if name.startswith("force_min_"):
-        return f"the pulling force of actuator {name[-1]}"
-    if name.startswith("range_of_motion_"):
-        return f"the patient's {_PLAIN[_rom_direction(name, side)]} range"
-    return {
-        "slider_velocity": "the actuator speed", "slider_acceleration":
-        "the actuator acceleration", "slider_jerk": "the actuator jerk",
-        "platform_speed": "the foot plate's angular speed",
-        "stroke_min": "the lower end of the actuator travel",
-        "stroke_max": "the upper end of the actuator travel",
-        "reachability": "the reach of the mechanism", "link_angle_max": "the link angle",
-        "spherical_cone": "the ball-joint angle", "condition_max":
-        "the distance from a singular (badly conditioned) pose",
-        "rest_at_ends": "being at rest at the start and the end",
-    }.get(name, name.replace("_", " "))
-
-
-def _shown(value: float, unit: str) -> str:
-    """A value in the units a clinician or engineer reads: deg, mm, N."""
-    if unit == "rad":
-        return f"{value / DEG:.1f} deg"
-    if unit == "rad/s":
-        return f"{value / DEG:.1f} deg/s"
-    if unit == "m":
-        return f"{1e3 * value:.1f} mm"
-    if unit in ("m/s", "m/s^2", "m/s^3"):
-        return f"{1e3 * value:.1f} mm{unit[1:]}"
-    if unit == "N":
-        return f"{value:.1f} N"
-    return f"{value:.3g} {unit}".strip()
-
 
 # ====================================================================== content
 def clinical_summary(q: np.ndarray, patient: PatientConfig | None) -> dict[str, Any]:
     """The range of motion reached by poses q (N, 3) against the patient's limits, in deg."""
     side = patient.side if patient is not None else "right"
-    a, b = q[:, 1], q[:, 2]
-    inv, ev = (a.max(), -a.min()) if side == "right" else (-a.min(), a.max())
+    sign = platform_angles(side, inversion=1.0)[0]
+    a, b = sign * q[:, 1], q[:, 2]  # inversion +, plantarflexion +
     reached = {"plantarflexion": max(float(b.max()), 0.0),
                "dorsiflexion": max(float(-b.min()), 0.0),
-               "inversion": max(float(inv), 0.0), "eversion": max(float(ev), 0.0)}
+               "inversion": max(float(a.max()), 0.0), "eversion": max(float(-a.min()), 0.0)}
     rows = []
     working: dict[str, float] = {}
     anatomical: dict[str, float] = {}
     if patient is not None:
-        (a_lo, a_hi), (b_lo, b_hi) = patient.angle_bounds()
-        working = {"plantarflexion": b_hi, "dorsiflexion": -b_lo,
-                   "inversion": a_hi if side == "right" else -a_lo,
-                   "eversion": -a_lo if side == "right" else a_hi}
+        working = patient.working_limits()
         rom = patient.range_of_motion
-        anatomical = {k: getattr(rom, k) for k in _DIRECTIONS}
-    for k in _DIRECTIONS:
+        anatomical = {k: getattr(rom, k) for k in DIRECTIONS}
+    for k in DIRECTIONS:
         w = working.get(k)
         rows.append({
             "direction": k, "reached_deg": reached[k] / DEG,
@@ -158,123 +113,46 @@ def slider_summary(dense: Any, limits: Any) -> list[dict[str, Any]]:
     return out
 
 
-def _relative(m: dict[str, Any]) -> float | None:
-    if m.get("margin") is None or not m.get("bound"):
-        return None
-    return float(m["margin"]) / abs(float(m["bound"]))
+def prescription_summary(plan: Any, side: str) -> dict[str, Any]:
+    """A single exercise's prescription in anatomical terms, from its reference motion.
 
-
-def _binding(margins: dict[str, Any]) -> list[str]:
-    rel = [(r, k) for k, m in margins.items() if (r := _relative(m)) is not None]
-    return [k for r, k in sorted(rel) if r < BINDING]
-
-
-def plain_warnings(report: dict[str, Any]) -> list[str]:
-    """Warnings in plain language from a report dict (report.json content).
-
-    The notes (e.g. a programme's clipped ranges) come first, then every limit within
-    :data:`CLOSE_TO_LIMIT` of binding, a plan slowed down by a binding force or speed
-    limit, a setpoint stream lagging behind the plan, and a tracking deviation.
+    Returns the repetitions and rests (s), the prescribed and planned durations (s), the end
+    range prescribed in each direction (deg, for the patient's ``side``) and the fastest
+    prescribed foot-angle speed (deg/s), sampled at 1 kHz over the reference.
     """
-    side = (report.get("clinical") or {}).get("side", "right")
-    out = [str(n) for n in report.get("notes", [])]
-    margins = report.get("margins", {})
-    for name, m in sorted(margins.items(), key=lambda kv: _relative(kv[1]) or np.inf):
-        r = _relative(m)
-        if r is None or r >= CLOSE_TO_LIMIT or name == "condition_max" and r > BINDING:
-            continue
-        out.append(
-            f"{limit_description(name, side).capitalize()} comes within {100 * r:.1f} % of its"
-            f" limit: {_shown(m['value'], m['unit'])} against {_shown(m['bound'], m['unit'])}"
-            f" at {m['time']:.1f} s into the plan.")
-    plans = []
-    if report.get("kind") == "exercise":
-        plans.append((report.get("exercise", "the exercise"), report.get("mode"),
-                      report.get("duration"), report.get("reference_duration"),
-                      _binding(margins)))
-    for item in report.get("items", []):
-        for p in item.get("plans", []):
-            tight = p.get("tightest_margin") or {}
-            binding = ([tight["limit"]] if tight and tight["relative_margin"] < BINDING else [])
-            plans.append((f"{item['name']} at {p['amplitude_percent']:.0f} %", p["mode"],
-                          p["duration"], p["reference_duration"], binding))
-    for name, mode, dur, ref, binding in plans:
-        if mode == "track" or not dur or not ref or dur <= (1 + SLOWED) * ref:
-            continue
-        force = [b for b in binding if b.startswith("force_")]
-        speed = [b for b in binding if b in ("platform_speed", "slider_velocity",
-                                             "slider_acceleration", "slider_jerk")]
-        cause = force or speed or binding
-        if cause:
-            out.append(
-                f"{name}: the robot moves slower than the exercise asks ({dur:.1f} s instead of"
-                f" {ref:.1f} s) because {limit_description(cause[0], side)} limits it"
-                f"{' (a force limit)' if force else ''}.")
-    sp = report.get("setpoints") or {}
-    dev = max((sp.get("deviation") or {}).get("slider_max_mm", [0.0]) or [0.0])
-    if sp.get("lagging_cycles") and dev > LAG_DEVIATION_MM:
-        out.append(f"The setpoint stream lags behind the plan in {sp['lagging_cycles']} control"
-                   f" cycles (largest actuator deviation {dev:.2f} mm).")
-    dev = report.get("tracking_deviation") or {}
-    if report.get("mode") == "track" and dev.get("max_abs"):
-        worst = max(dev["max_abs"][1:])
-        if worst > 0.5 * DEG:
-            out.append(f"The motion departs from the exercise by up to {worst / DEG:.1f} deg"
-                       " because a limit binds.")
-    return out
+    ref = plan.problem.reference
+    t = np.linspace(0.0, ref.duration, int(np.ceil(ref.duration * 1000.0)) + 1)
+    q, dq, _, _ = ref.evaluate(t)
+    sign = platform_angles(side, inversion=1.0)[0]
+    sag, fro = q[:, 2], sign * q[:, 1]
+    ends = {"plantarflexion": sag.max(), "dorsiflexion": -sag.min(),
+            "inversion": fro.max(), "eversion": -fro.min()}
+    ex = plan.exercise
+    return {
+        "side": side, "repetitions": int(ex.repetitions),
+        "rest_start_s": float(ex.rest.start), "rest_between_s": float(ex.rest.between),
+        "rest_end_s": float(ex.rest.end), "reference_duration": float(ref.duration),
+        "planned_duration": float(plan.duration),
+        "directions": [{"direction": k, "prescribed_deg": max(float(ends[k]), 0.0) / DEG}
+                       for k in DIRECTIONS],
+        "peak_speed_deg_s": float(np.hypot(dq[:, 1], dq[:, 2]).max()) / DEG,
+        "height_mm": [1e3 * float(q[:, 0].min()), 1e3 * float(q[:, 0].max())],
+    }
+
+
+def _robot_info(robot: Any) -> dict[str, Any]:
+    cfg = robot.config
+    return {"name": cfg.name, "source": cfg.source,
+            "link_length_m": float(cfg.geometry.link_length)}
 
 
 # ====================================================================== rendering
-#: Largest number of samples drawn per curve (the dense grid is thinned for drawing only;
-#: every number in the report comes from the full grid).
-PLOT_SAMPLES = 4000
-
-
-class _PlotView:
-    """A plan (or session) whose ``dense`` is thinned to at most PLOT_SAMPLES samples."""
-
-    def __init__(self, plan_like: Any) -> None:
-        import dataclasses
-
-        self._inner = plan_like
-        d = plan_like.dense
-        step = max(1, int(np.ceil(d.t.size / PLOT_SAMPLES)))
-        idx = np.unique(np.r_[np.arange(0, d.t.size, step), d.t.size - 1])
-        self.dense = dataclasses.replace(d, **{
-            f.name: getattr(d, f.name)[idx] for f in dataclasses.fields(d)})
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._inner, name)
-
-
 def figure_images(plan_like: Any) -> dict[str, Any]:
-    """The plan's figures (matplotlib Figures) by file stem, drawn from a thinned grid."""
+    """The plan's figures (matplotlib Figures) by file stem
+    (:func:`prs3opt.plan_plots.plan_figures`, drawn from a thinned grid)."""
     from prs3opt.plan_plots import plan_figures
 
-    view = _PlotView(plan_like)
-    figs = plan_figures(view)
-    if getattr(plan_like, "segments", None) is not None:
-        figs["timeline"] = _timeline_figure(view)
-    return figs
-
-
-def _timeline_figure(sp: Any):
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 3.6), layout="constrained")
-    d = sp.dense
-    side = sp.patient.side
-    sign = 1.0 if side == "right" else -1.0
-    ax.plot(d.t, np.degrees(d.q[:, 2]), color="C1", label="plantarflexion + / dorsiflexion -")
-    ax.plot(d.t, sign * np.degrees(d.q[:, 1]), color="C0", label="inversion + / eversion -")
-    for seg in sp.segments:
-        if seg.kind == "rest":
-            ax.axvspan(seg.start, seg.start + seg.duration, color="0.9", lw=0)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("foot angle [deg]")
-    ax.set_title(f"{sp.session.name}: the whole session (grey: rests)")
-    ax.legend(fontsize=7)
-    return fig
+    return plan_figures(plan_like)
 
 
 def _png(fig: Any) -> bytes:
@@ -293,8 +171,12 @@ def _table(head: list[str], rows: list[list[Any]], classes: list[str] | None = N
     return f"<table><thead><tr>{h}</tr></thead><tbody>{''.join(body)}</tbody></table>"
 
 
-def _f(v: Any, fmt: str = ".1f") -> str:
-    return "-" if v is None else format(v, fmt)
+def _f(v: Any, digits: int = 1) -> str:
+    return "-" if v is None else number(v, digits)
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
 _CSS = """
@@ -307,132 +189,213 @@ padding:.6em 1em}.ok{background:#e8f6e8;border:1px solid #7cbf7c;padding:.6em 1e
 figure{margin:1em 0}figcaption{font-size:.9em;color:#555}img{max-width:100%}
 """
 
+#: Figure captions by file stem.
+CAPTIONS = {
+    "angles": "Foot angles against the prescription, with the patient's working range, and"
+              " the foot plate's angular speed with its limit.",
+    "forces": "Actuator forces (positive: pushing up) with the force limits that are near.",
+    "sliders": "Actuator positions and speeds, with the ends of travel and the speed limit.",
+    "rom_path": "The path of the foot in the patient's working range and the robot's reach.",
+    "timeline": "The whole session: both foot angles over time, the rests in grey.",
+}
 
-def render_html(report: dict[str, Any], images: dict[str, bytes]) -> str:
-    """The report as one self-contained HTML page (figures embedded as base64 PNG)."""
+
+def _sections(report: dict[str, Any], messages: list[str]) -> list[tuple[str, Any]]:
+    """The report as a list of (kind, content): ("h", title), ("p", text), ("warnings",
+    list), ("ok", text), ("table", (head, rows, classes)). The HTML and the PDF render it."""
     kind = report.get("kind", "exercise")
-    name = report.get("session") if kind == "session" else report.get("exercise")
     clinical = report.get("clinical") or {}
     side = clinical.get("side", "right")
+    link = (report.get("robot") or {}).get("link_length_m")
+    patient = report.get("patient") or {}
+    who = patient.get("name") or clinical.get("patient") or "-"
+    out: list[tuple[str, Any]] = []
+    mode = str(report.get("mode"))
+    head = (f"Patient: {who}, {side} foot. Duration: {number(report.get('duration', 0))} s."
+            f" Planning mode: {mode} (the robot {MODES.get(mode, mode)}).")
+    if kind == "session":
+        items = report.get("items", [])
+        reps = sum(int(i["repetitions"]) for i in items)
+        plans = sum(len(i["plans"]) for i in items)
+        head += (f" {_plural(len(items), 'item')}, {_plural(reps, 'repetition')}"
+                 f" ({_plural(plans, 'distinct plan')}).")
+    out.append(("p", head))
+    if report.get("description"):
+        out.append(("p", str(report["description"])))
+
+    warnings = list(report.get("warnings", []))
+    margins = report.get("margins", {})
+    close = [k for k, m in margins.items() if is_close(k, m)]
+    out.append(("h", "Warnings"))
+    if warnings:
+        out.append(("warnings", warnings))
+    if messages:
+        out.append(("p", "Messages from the software while the plan and its files were made"
+                         " (recorded in report.json):"))
+        out.append(("warnings", messages))
+    if not warnings and not messages and not close:
+        out.append(("ok", "No warnings: every limit holds with more than"
+                          f" {100 * CLOSE_TO_LIMIT:.0f} % to spare."))
+
+    out.append(("h", "The exercise in anatomical terms"))
+    out.append(("p", "Plantarflexion is toes down, dorsiflexion toes up; inversion turns the"
+                     " sole inward, eversion outward. Angles in degrees."))
+    if kind == "session":
+        rows = [[it["item"], it["name"], it["description"], it["repetitions"],
+                 ", ".join(number(p, 0) for p in it["amplitudes_percent"]),
+                 f"{number(it['start_s'])} - {number(it['end_s'])}"]
+                for it in report.get("items", [])]
+        out.append(("table", (["#", "item", "movement", "repetitions",
+                               "amplitude of each [%]", "time [s]"], rows, None)))
+    elif report.get("prescription"):
+        out += _prescription_sections(report["prescription"], report)
+
+    rows, classes = [], []
+    for r in clinical.get("directions", []):
+        pct = r.get("percent_of_working")
+        rows.append([PLAIN[r["direction"]], _f(r["reached_deg"]), _f(r["working_limit_deg"]),
+                     _f(r["anatomical_limit_deg"]), _f(pct, 0)])
+        classes.append("close" if pct is not None and pct > 100 * (1 - CLOSE_TO_LIMIT) else "")
+    out.append(("h", "Range of motion"))
+    wf = clinical.get("working_fraction")
+    if wf:
+        out.append(("p", f"The working limit is {number(100 * wf, 0)} % of the patient's"
+                         " anatomical range (the patient file's working fraction)."))
+    out.append(("table", (["direction", "reached [deg]", "working limit [deg]",
+                           "anatomical limit [deg]", "% of working limit"], rows, classes)))
+
+    out.append(("h", "Actuator forces"))
+    out.append(("p", "A positive force pushes the slider up, a negative one pulls it down."))
+    rows = [[s["slider"], _f(s["min_force"]), _f(s["max_force"]), _f(s.get("force_min")),
+             _f(s.get("force_max")), _f(s["margin_to_force_min"]), _f(s["margin_to_force_max"])]
+            for s in report.get("sliders", [])]
+    out.append(("table", (["actuator", "lowest force [N]", "highest force [N]",
+                           "lower limit [N]", "upper limit [N]", "margin to lower [N]",
+                           "margin to upper [N]"], rows, None)))
+
+    out.append(("h", "Safety margins"))
+    rate = report.get("dense_rate")
+    out.append(("p", "Every limit was checked on a dense grid"
+                     f"{f' of {number(rate / 1e3)} kHz' if rate else ''}; the plan would not"
+                     " have been exported had any been passed. Rows {marked} are within"
+                     f" {100 * CLOSE_TO_LIMIT:.0f} % of their limit."))
+    rows, classes = [], []
+    for k, m in margins.items():
+        value, bound, margin = margin_text(k, m, side, link)
+        rows.append([limit_description(k, side), k, value, bound, margin,
+                     percent(relative_margin(m)), number(m["time"], 2)])
+        classes.append("close" if is_close(k, m) else "")
+    out.append(("table", (["limit", "key", "worst value", "limit value", "margin",
+                           "margin [% of limit]", "at t [s]"], rows, classes)))
+    sp, stop = report.get("setpoints") or {}, report.get("safe_stop") or {}
+    if sp:
+        lag = int(sp.get("lagging_cycles", 0) or 0)
+        dev = max((sp.get("deviation") or {}).get("slider_max_mm", [0.0]) or [0.0])
+        within = (f"{number(dev, 3)} mm" if dev >= 5e-4 else "less than 0.001 mm")
+        lagging = (f"the stream follows the plan to within {within}" if not lag else
+                   f"the stream lags behind the plan in {_plural(lag, 'control cycle')}"
+                   f" and follows it to within {within}")
+        out.append(("h", "Setpoints and safe stop"))
+        out.append(("p", f"{sp.get('samples')} setpoints at {sp.get('rate_hz', 0):g} Hz;"
+                         f" {lagging}. Worst-case stop to rest from any setpoint:"
+                         f" {number(1e3 * stop.get('worst_stop_time_s', 0), 0)} ms over"
+                         f" {number(stop.get('worst_stop_distance_mm', 0))} mm, keeping at"
+                         f" least {number(stop.get('smallest_stroke_margin_mm', 0))} mm from"
+                         " the ends of travel."))
+    return out
+
+
+def _prescription_sections(p: dict[str, Any], report: dict[str, Any]) -> list[tuple[str, Any]]:
+    reps = int(p["repetitions"])
+    rests = [f"{number(p[k])} s {w}" for k, w in (("rest_start_s", "before"),
+                                                  ("rest_between_s", "between repetitions"),
+                                                  ("rest_end_s", "after")) if p[k] > 0]
+    text = (f"{report.get('exercise', 'The exercise')} for the {p['side']} foot:"
+            f" {_plural(reps, 'repetition')}, {number(p['reference_duration'])} s as"
+            f" prescribed{'' if not rests else ' with rests of ' + ', '.join(rests)}; planned"
+            f" in {number(p['planned_duration'])} s. Fastest prescribed foot-angle speed:"
+            f" {number(p['peak_speed_deg_s'])} deg/s.")
+    rows = [[PLAIN[d["direction"]], number(d["prescribed_deg"])] for d in p["directions"]]
+    return [("p", text), ("table", (["direction", "prescribed end range [deg]"], rows, None))]
+
+
+def render_html(report: dict[str, Any], images: dict[str, bytes], *,
+                messages: list[str] | None = None) -> str:
+    """The report as one self-contained HTML page (figures embedded as base64 PNG).
+
+    ``messages`` are what the software libraries said while the files were made (the
+    command's captured diagnostics); they are shown with the warnings.
+    """
+    kind = report.get("kind", "exercise")
+    name = report.get("session") if kind == "session" else report.get("exercise")
     esc = html.escape
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
              f"<title>{esc(str(name))}: {kind} plan</title><style>{_CSS}</style></head><body>",
              f"<h1>{esc(kind.capitalize())} plan: {esc(str(name))}</h1>"]
-    patient = report.get("patient") or {}
-    who = patient.get("name") or clinical.get("patient") or "-"
-    parts.append(
-        f"<p>Patient: <b>{esc(str(who))}</b>, {esc(side)} foot. Duration:"
-        f" <b>{report.get('duration', 0):.1f} s</b>. Planning mode: {esc(str(report.get('mode')))}."
-        f" Generated {_dt.datetime.now().strftime('%Y-%m-%d %H:%M')} from"
-        f" <code>{esc(str(report.get('source', '')))}</code>.</p>")
-    if report.get("description"):
-        parts.append(f"<p>{esc(str(report['description']))}</p>")
-    warnings = report.get("warnings", [])
-    parts.append("<h2>Warnings</h2>")
-    if warnings:
-        parts.append("<div class='warnings'><ul>" + "".join(
-            f"<li>{esc(w)}</li>" for w in warnings) + "</ul></div>")
-    else:
-        parts.append("<div class='ok'>No warnings: every limit holds with more than"
-                     f" {100 * CLOSE_TO_LIMIT:.0f} % to spare.</div>")
-
-    parts.append("<h2>The exercise in anatomical terms</h2>")
-    parts.append("<p>Plantarflexion is toes down, dorsiflexion toes up; inversion turns the"
-                 " sole inward, eversion outward. Angles in degrees.</p>")
-    if kind == "session":
-        rows = [[it["item"], it["name"], it["description"], it["repetitions"],
-                 ", ".join(f"{p:.0f}" for p in it["amplitudes_percent"]),
-                 f"{it['start_s']:.1f} - {it['end_s']:.1f}"] for it in report.get("items", [])]
-        parts.append(_table(["#", "item", "movement", "repetitions", "amplitude of each [%]",
-                             "time [s]"], rows))
-    rows, classes = [], []
-    for r in clinical.get("directions", []):
-        pct = r.get("percent_of_working")
-        rows.append([_PLAIN[r["direction"]], _f(r["reached_deg"]), _f(r["working_limit_deg"]),
-                     _f(r["anatomical_limit_deg"]), _f(pct, ".0f")])
-        classes.append("close" if pct is not None and pct > 100 * (1 - CLOSE_TO_LIMIT) else "")
-    parts.append("<h2>Range of motion</h2>")
-    wf = clinical.get("working_fraction")
-    if wf:
-        parts.append(f"<p>The working limit is {100 * wf:.0f} % of the patient's anatomical"
-                     " range (the patient file's working fraction).</p>")
-    parts.append(_table(["direction", "reached [deg]", "working limit [deg]",
-                         "anatomical limit [deg]", "% of working limit"], rows, classes))
-
-    parts.append("<h2>Actuator forces</h2>")
-    rows = [[s["slider"], _f(s["min_force"]), _f(s["max_force"]), _f(s.get("force_min")),
-             _f(s.get("force_max")), _f(s["margin_to_force_max"]), _f(s["margin_to_force_min"])]
-            for s in report.get("sliders", [])]
-    parts.append(_table(["actuator", "lowest force [N]", "highest force [N]", "limit low [N]",
-                         "limit high [N]", "margin to high [N]", "margin to low [N]"], rows))
-
-    parts.append("<h2>Safety margins</h2>")
-    rate = report.get("dense_rate")
-    parts.append(f"<p>Every limit was checked on a dense grid"
-                 f"{f' of {rate / 1e3:.1f} kHz' if rate else ''}; the plan would not have been"
-                 " exported had any been passed. Rows in yellow are within"
-                 f" {100 * CLOSE_TO_LIMIT:.0f} % of their limit.</p>")
-    rows, classes = [], []
-    for k, m in report.get("margins", {}).items():
-        r = _relative(m)
-        rows.append([limit_description(k, side), k, _shown(m["value"], m["unit"]),
-                     _shown(m["bound"], m["unit"]), _shown(m["margin"], m["unit"]),
-                     "-" if r is None else f"{100 * r:.1f}", f"{m['time']:.2f}"])
-        classes.append("close" if r is not None and r < CLOSE_TO_LIMIT else "")
-    parts.append(_table(["limit", "key", "worst value", "limit value", "margin",
-                         "margin [% of limit]", "at t [s]"], rows, classes))
-    sp, stop = report.get("setpoints") or {}, report.get("safe_stop") or {}
-    if sp:
-        parts.append("<h2>Setpoints and safe stop</h2><p>"
-                     f"{sp.get('samples')} setpoints at {sp.get('rate_hz', 0):g} Hz;"
-                     f" {sp.get('lagging_cycles', 0)} lagging cycles. Worst-case stop to rest:"
-                     f" {1e3 * stop.get('worst_stop_time_s', 0):.0f} ms over"
-                     f" {stop.get('worst_stop_distance_mm', 0):.1f} mm, keeping at least"
-                     f" {stop.get('smallest_stroke_margin_mm', 0):.1f} mm from the stroke ends."
-                     "</p>")
+    for what, content in _sections(report, list(messages or [])):
+        if what == "h":
+            parts.append(f"<h2>{esc(content)}</h2>")
+        elif what == "p":
+            parts.append(f"<p>{esc(content.replace('{marked}', 'in yellow'))}</p>")
+        elif what == "warnings":
+            parts.append("<div class='warnings'><ul>" + "".join(
+                f"<li>{esc(w)}</li>" for w in content) + "</ul></div>")
+        elif what == "ok":
+            parts.append(f"<div class='ok'>{esc(content)}</div>")
+        else:
+            parts.append(_table(*content))
+    parts.append(f"<p><small>Generated {_dt.datetime.now().strftime('%Y-%m-%d %H:%M')} from"
+                 f" <code>{esc(str(report.get('source', '')))}</code>.</small></p>")
     if images:
         parts.append("<h2>Figures</h2>")
         for stem, png in images.items():
             b64 = base64.b64encode(png).decode("ascii")
+            caption = CAPTIONS.get(stem, stem.replace("_", " "))
             parts.append(f"<figure><img alt='{esc(stem)}' src='data:image/png;base64,{b64}'>"
-                         f"<figcaption>{esc(stem.replace('_', ' '))}</figcaption></figure>")
+                         f"<figcaption>{esc(caption)}</figcaption></figure>")
     parts.append("</body></html>\n")
     return "\n".join(parts)
 
 
-def render_pdf(report: dict[str, Any], figures: dict[str, Any]) -> bytes:
-    """The report as a PDF: a summary page, then the figures (matplotlib's PdfPages)."""
+def _text_lines(report: dict[str, Any], messages: list[str]) -> list[str]:
+    """The report's sections as plain text lines (the PDF's summary pages)."""
+    kind = report.get("kind", "exercise")
+    name = report.get("session") if kind == "session" else report.get("exercise")
+    lines = [f"{kind.capitalize()} plan: {name}", ""]
+    for what, content in _sections(report, messages):
+        if what == "h":
+            lines += ["", content.upper()]
+        elif what in ("p", "ok"):
+            lines += textwrap.wrap(content.replace("{marked}", "marked >"), 100)
+        elif what == "warnings":
+            for w in content:
+                lines += textwrap.wrap(w, 100, initial_indent="- ", subsequent_indent="  ")
+        else:
+            head, rows, classes = content
+            cells = [[str(x) for x in r] for r in [head, *rows]]
+            marks = ["  "] + [("> " if c else "  ") for c in (classes or [""] * len(rows))]
+            widths = [min(max(len(r[i]) for r in cells), 58) for i in range(len(head))]
+            for mark, r in zip(marks, cells, strict=True):
+                lines.append(mark + "  ".join(c[:58].ljust(w)
+                                              for c, w in zip(r, widths, strict=True)))
+    return lines
+
+
+def render_pdf(report: dict[str, Any], figures: dict[str, Any], *,
+               messages: list[str] | None = None) -> bytes:
+    """The report as a PDF: the summary (the HTML page's text), then the figures."""
     import matplotlib.pyplot as plt
     from matplotlib.backends.backend_pdf import PdfPages
 
-    kind = report.get("kind", "exercise")
-    name = report.get("session") if kind == "session" else report.get("exercise")
-    lines = [f"{kind.capitalize()} plan: {name}", f"Duration {report.get('duration', 0):.1f} s,"
-             f" mode {report.get('mode')}", ""]
-    lines.append("Warnings:" if report.get("warnings") else "No warnings.")
-    lines += [f"- {w}" for w in report.get("warnings", [])]
-    lines += ["", "Range of motion (reached / working limit, deg):"]
-    for r in (report.get("clinical") or {}).get("directions", []):
-        lines.append(f"  {r['direction']:<15} {_f(r['reached_deg']):>6} / "
-                     f"{_f(r['working_limit_deg'])}")
-    lines += ["", "Actuator forces (lowest .. highest, N):"]
-    for s in report.get("sliders", []):
-        lines.append(f"  actuator {s['slider']}: {s['min_force']:.1f} .. {s['max_force']:.1f}")
-    lines += ["", "Safety margins (margin, % of limit):"]
-    for k, m in report.get("margins", {}).items():
-        r = _relative(m)
-        lines.append(f"  {k:<28} {_shown(m['margin'], m['unit']):>14}"
-                     f"  {'-' if r is None else f'{100 * r:.1f} %'}")
+    lines = _text_lines(report, list(messages or []))
     buf = io.BytesIO()
     with PdfPages(buf) as pdf:
-        per_page = 60
-        import textwrap
-
-        wrapped = [w for line in lines for w in (textwrap.wrap(line, 95) or [""])]
-        for start in range(0, len(wrapped), per_page):
-            fig = plt.figure(figsize=(8.27, 11.69))
-            fig.text(0.06, 0.96, "\n".join(wrapped[start:start + per_page]), va="top",
-                     family="monospace", fontsize=7.5)
+        per_page = 80
+        wide = max((len(line) for line in lines), default=0) > 130
+        for start in range(0, len(lines), per_page):
+            fig = plt.figure(figsize=(11.69, 8.27) if wide else (8.27, 11.69))
+            fig.text(0.04, 0.97, "\n".join(lines[start:start + per_page]), va="top",
+                     family="monospace", fontsize=6.2 if wide else 6.5)
             pdf.savefig(fig)
             plt.close(fig)
         for fig in figures.values():
@@ -441,17 +404,30 @@ def render_pdf(report: dict[str, Any], figures: dict[str, Any]) -> bytes:
 
 
 def render_outputs(plan_like: Any, report: dict[str, Any], *, figures: bool = True,
-                   pdf: bool = True) -> dict[str, bytes]:
-    """The figures (PNG), report.html and report.pdf of a plan or session, in memory."""
+                   pdf: bool = True, diagnostics: Any = None) -> dict[str, bytes]:
+    """The figures (PNG), report.html and report.pdf of a plan or session, in memory.
+
+    ``diagnostics`` (:class:`prs3opt.diagnostics.Diagnostics`): what the libraries said so
+    far, figures included; shown with the warnings of report.html and report.pdf.
+    """
     import matplotlib.pyplot as plt
 
     figs = figure_images(plan_like) if figures else {}
     try:
         images = {stem: _png(fig) for stem, fig in figs.items()}
         out = {f"{stem}.png": png for stem, png in images.items()}
-        out["report.html"] = render_html(report, images).encode("utf-8")
+
+        def said() -> list[str]:
+            known = set(report.get("warnings", []))
+            return [m for m in (diagnostics.messages() if diagnostics is not None else [])
+                    if m not in known]
+
         if pdf:
-            out["report.pdf"] = render_pdf(report, figs)
+            before = said()
+            out["report.pdf"] = render_pdf(report, figs, messages=before)
+            if said() != before:  # drawing the PDF said something new: say it there too
+                out["report.pdf"] = render_pdf(report, figs, messages=said())
+        out["report.html"] = render_html(report, images, messages=said()).encode("utf-8")
     finally:
         for fig in figs.values():
             plt.close(fig)
@@ -461,20 +437,23 @@ def render_outputs(plan_like: Any, report: dict[str, Any], *, figures: bool = Tr
 # ====================================================================== one exercise
 def exercise_report(rp: Any, *, notes: list[str] | None = None) -> dict[str, Any]:
     """report.json of a planned exercise (a :class:`~prs3opt.pipeline.RobotPlan` or a
-    :class:`~prs3opt.plan.Plan`), with the clinical summary and the warnings."""
+    :class:`~prs3opt.plan.Plan`), with the clinical summary, the prescription in anatomical
+    terms and the warnings."""
     from prs3opt.config import load_patient_config
 
     plan = getattr(rp, "plan", rp)
     rep = rp.report()
     ppath = plan.exercise.patient_path()
     patient = load_patient_config(ppath) if ppath is not None else None
+    side = "right" if patient is None else patient.side
     rep["kind"] = "exercise"
     rep["description"] = plan.exercise.description
-    rep["patient"] = {"name": None if patient is None else patient.name,
-                      "side": "right" if patient is None else patient.side,
+    rep["patient"] = {"name": None if patient is None else patient.name, "side": side,
                       "source": None if patient is None else patient.source}
+    rep["robot"] = _robot_info(plan.problem.robot)
     rep["sliders"] = slider_summary(plan.dense, plan.problem.limits)
     rep["clinical"] = clinical_summary(plan.dense.q, patient)
+    rep["prescription"] = prescription_summary(plan, side)
     rep["notes"] = list(notes or [])
     rep["warnings"] = plain_warnings(rep)
     return rep
@@ -491,5 +470,6 @@ def session_report(sp: Any) -> dict[str, Any]:
             rep["sliders"] = slider_summary(sp.dense, sp.problem.limits)
         elif key == "limits":
             rep["clinical"] = clinical_summary(sp.dense.q, sp.patient)
+    rep["robot"] = _robot_info(sp.problem.robot)
     rep["warnings"] = plain_warnings(rep)
     return rep

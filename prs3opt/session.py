@@ -37,7 +37,6 @@ only after every check has passed.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -78,7 +77,8 @@ from prs3opt.model.load import Load
 from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, time_invariant_load
 from prs3opt.pipeline import stream_for
-from prs3opt.plan import Plan, plan_exercise
+from prs3opt.plan import Plan, dense_dataframe, plan_exercise
+from prs3opt.progress import phase, scope, steps
 from prs3opt.reference import Reference
 from prs3opt.session_config import (
     MOVEMENTS,
@@ -395,6 +395,30 @@ class SessionPlan:
         """Every join between two segments: time, position gap and rest residuals."""
         return _joins(self.segments)
 
+    def to_dataframe(self) -> Any:
+        """The whole session on its dense grid as a :class:`pandas.DataFrame`: the columns
+        of plan.csv (SI), then each sample's ``part`` (``repetition`` or ``rest``), ``item``
+        and ``repetition`` (from 1) and ``amplitude_percent`` (missing in a rest);
+        ``df.attrs["units"]`` maps every column to its unit
+        (:func:`prs3opt.plan.dense_dataframe`)."""
+        df = dense_dataframe(self.dense, self.segments)
+        df.attrs.update({"session": self.session.name, "patient": self.patient.name,
+                         "side": self.patient.side, "mode": self.mode})
+        return df
+
+    def __repr__(self) -> str:
+        """One line: session, patient, items, repetitions, duration and tightest limit."""
+        reps = sum(1 for s in self.segments if s.kind == "repetition")
+        rel = [(m.margin / abs(m.bound), k) for k, m in self.verification.margins.items()
+               if m.bound]
+        tight = f", tightest limit {min(rel)[1]} ({100 * min(rel)[0]:.1f} % margin)" if rel \
+            else ""
+        return (f"<SessionPlan {self.session.name!r}: patient {self.patient.name}"
+                f" ({self.patient.side} foot), {len(self.session.items)} items, {reps}"
+                f" repetitions ({len(self.repetitions)} distinct plans), {self.duration:.1f} s,"
+                f" {self.mode}, {self.dense.t.size} samples, {self.setpoints.t.size}"
+                f" setpoints{tight}>")
+
     def summary(self) -> dict[str, Any]:
         """The session's own part of report.json: items, joins, timings, margins, limits,
         setpoints and safe stop (:func:`prs3opt.report.session_report` adds the force and
@@ -472,7 +496,7 @@ def _describe(item: SessionItem, side: str) -> str:
     if item.hold_s:
         text += f"; hold {item.hold_s:g} s at each end range"
     if item.movement == "circumduction":
-        text += f"; {item.turns} turns per repetition"
+        text += f"; {item.turns} turn{'' if item.turns == 1 else 's'} per repetition"
     return f"{side} foot: {text}"
 
 
@@ -569,7 +593,9 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
     robot : Robot, optional
         Reuse a loaded robot.
     progress : bool
-        Show a progress bar on stderr (tqdm; only on a terminal).
+        Report every phase to the installed :class:`~prs3opt.progress.Progress` (the
+        command line's), or, when none is installed, to a live bar on a terminal (stdout);
+        False: report nothing.
 
     Returns
     -------
@@ -586,12 +612,18 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
         A repetition, a join or the whole session fails the dense check, or the setpoint
         stream fails its re-check. Nothing is written.
     """
-    from tqdm import tqdm
+    with scope("session", progress):
+        return _plan_session(source, intervals=intervals, robot=robot)
 
+
+def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
+                  robot: Robot | None) -> SessionPlan:
+    """:func:`plan_session`, reporting its phases to the installed progress."""
     from prs3opt.exceptions import InfeasiblePlan
 
     t_start = time.perf_counter()
     session = source if isinstance(source, SessionConfig) else load_session(source)
+    phase(f"checking session {session.name}, its robot and its patient")
     if intervals is not None:
         intervals = validate_value(Intervals, intervals, where="intervals argument")
     robot_file, patient_file = str(session.robot_path()), str(session.patient_path())
@@ -614,11 +646,9 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
     pose0: np.ndarray | None = None
     planned: dict[tuple[int, float], Plan] = {}
     distinct = [(k, s) for k, scales, _, _ in jobs for s in dict.fromkeys(scales)]
-    bar = tqdm(total=len(distinct), desc=f"planning {session.name}", unit="plan",
-               file=sys.stderr, disable=None if progress else True, leave=False)
     load = Load.from_patient(patient)
     t0 = time.perf_counter()
-    try:
+    with steps("planning repetitions", len(distinct)) as bar:
         for k, scales, _between, ex in jobs:
             body = ex.build_reference()
             start, end = body.start, body.end
@@ -639,7 +669,7 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
                 n = _intervals(session, dur, intervals)
                 rex = rex.model_copy(update={"ocp": ex.ocp.model_copy(
                     update={"intervals": n})})
-                bar.set_postfix_str(f"item {k + 1} at {100 * s:.0f} %")
+                bar.begin(f"item {k + 1} ({session.items[k].label()}) at {100 * s:.0f} %")
                 try:
                     plan = plan_exercise(rex, robot=robot)
                 except InfeasiblePlan as exc:
@@ -652,15 +682,13 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
                         f"{session.source}: items[{k}] ({session.items[k].label()}): {exc}",
                         violations=exc.violations) from None
                 planned[(k, s)] = plan
-                bar.update(1)
-    finally:
-        bar.close()
     t_plan = time.perf_counter() - t0
     if pose0 is None:  # cannot happen: a session has at least one item (validated)
         raise ConfigError(f"{session.source}: items: a session needs at least one item")
     pose = tuple(float(v) for v in pose0)
 
     # the timeline
+    phase("joining the repetitions and the rests at rest")
     segments: list[Segment] = []
     clock = ref_clock = 0.0
 
@@ -704,6 +732,8 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
         damping=patient.ankle.damping, options=OcpOptions(), key=f"session|{session.name}")
     trajectory = SessionTrajectory(segs)
     _check_joins(segs, session)
+    phase(f"verifying the whole session ({trajectory.duration:.1f} s) at"
+          f" {session.rate / 1e3:g} kHz against every limit")
     try:
         verification = verify(problem, trajectory, session.rate)
     except VerificationError as exc:
@@ -713,6 +743,7 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
     t_verify = time.perf_counter() - t1
 
     t2 = time.perf_counter()
+    phase("making the setpoint stream (Ruckig), re-checking it, and its safe stop")
     sp, stop = stream_for(problem, verification.dense)
     t_smooth = time.perf_counter() - t2
     return SessionPlan(session, patient, segs,

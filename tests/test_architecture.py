@@ -48,7 +48,7 @@ LAYERS = (
                     "prs3opt.limits", "prs3opt.budgets", "prs3opt.safe_yaml",
                     "prs3opt.config_errors", "prs3opt.expressions", "prs3opt.io",
                     "prs3opt.units", "prs3opt.config", "prs3opt.reference",
-                    "prs3opt.exercise", "prs3opt.session_config")),
+                    "prs3opt.exercise", "prs3opt.session_config", "prs3opt.progress")),
     ("model", ("prs3opt.model", "prs3opt.drive", "prs3opt.motion", "prs3opt.verify")),
     ("planning", ("prs3opt.ocp", "prs3opt.reachability", "prs3opt.stream", "prs3opt.oracles",
                   "prs3opt.simulation",

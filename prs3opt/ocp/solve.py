@@ -33,6 +33,7 @@ from prs3opt.ocp.rows import (
 )
 from prs3opt.ocp.screening import SCREEN_SOLUTION, kept_for_refinement, screened_blocks
 from prs3opt.ocp.transcriptions import transcription_for
+from prs3opt.progress import phase
 
 if TYPE_CHECKING:
     from prs3opt.ocp.problem import OcpProblem
@@ -132,6 +133,7 @@ def built_nlp(problem: OcpProblem, transcription: Transcription, blocks: tuple[s
     if key and key in _CACHE:
         _CACHE.move_to_end(key)
         return _CACHE[key], 0.0
+    phase(f"building the NLP ({transcription.name}, {problem.options.intervals} intervals)")
     built = (transcription.build(problem, blocks, extra) if extra
              else transcription.build(problem, blocks))
     if key:
@@ -349,6 +351,7 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
     started_warm = warm
     refinements = 0
     while True:
+        phase(f"solving with IPOPT (round {len(rounds) + 1})")
         rounds.append(_solve_once(problem, built, tr, args, warm, build_time))
         last = rounds[-1]
         if not last.stats["success"]:

@@ -25,7 +25,8 @@ if TYPE_CHECKING:
     from prs3opt.model.load import Load
     from prs3opt.model.robot import Robot
 
-__all__ = ["SETPOINT_HEADER", "Deviation", "Setpoints", "smooth_setpoints", "write_setpoints"]
+__all__ = ["SETPOINT_HEADER", "SETPOINT_UNITS", "Deviation", "Setpoints", "smooth_setpoints",
+           "write_setpoints"]
 
 
 SETPOINT_HEADER: tuple[str, ...] = (
@@ -33,6 +34,13 @@ SETPOINT_HEADER: tuple[str, ...] = (
     "F1", "F2", "F3", "z", "alpha", "beta",
 )
 _EXTRA_HEADER: tuple[str, ...] = ("dddH1", "dddH2", "dddH3", "u1", "u2", "u3")
+#: The SI unit of every column of setpoints.csv (and of :meth:`Setpoints.to_dataframe`).
+SETPOINT_UNITS: dict[str, str] = {
+    "t": "s", **{f"H{i}": "m" for i in (1, 2, 3)}, **{f"dH{i}": "m/s" for i in (1, 2, 3)},
+    **{f"ddH{i}": "m/s^2" for i in (1, 2, 3)}, **{f"F{i}": "N" for i in (1, 2, 3)},
+    "z": "m", "alpha": "rad", "beta": "rad", **{f"dddH{i}": "m/s^3" for i in (1, 2, 3)},
+    **{f"u{i}": "N" for i in (1, 2, 3)},
+}
 
 
 def _as3(a: Any, name: str, n: int) -> np.ndarray:
@@ -145,6 +153,27 @@ class Setpoints:
         data = np.column_stack([self.t, self.H, self.dH, self.ddH, self.F, self.q,
                                 self.dddH, self.thrust])
         return self.header, data
+
+    def to_dataframe(self) -> Any:
+        """The stream as a :class:`pandas.DataFrame`: the columns of setpoints.csv
+        (:meth:`to_table`) in SI units, with ``df.attrs["units"]`` mapping every column to
+        its unit (:data:`SETPOINT_UNITS`) and ``df.attrs["rate_hz"]`` the control rate."""
+        import pandas as pd
+
+        header, data = self.to_table()
+        df = pd.DataFrame(data, columns=header)
+        df.attrs.update({"units": {h: SETPOINT_UNITS[h] for h in header},
+                         "rate_hz": self.rate})
+        return df
+
+    def __repr__(self) -> str:
+        """One line: samples, rate, duration, lag and peak force and thrust."""
+        dev = 1e3 * float(self.deviation.slider_max.max())
+        return (f"<Setpoints: {self.t.size} at {self.rate:g} Hz,"
+                f" {float(self.t[-1] - self.t[0]):.2f} s, {self.lagging} lagging cycles,"
+                f" largest deviation from the plan {dev:.3g} mm, peak force"
+                f" {float(np.abs(self.F).max()):.1f} N, peak thrust"
+                f" {float(np.abs(self.thrust).max()):.1f} N>")
 
     def summary(self) -> dict[str, Any]:
         """Samples, rate, duration, deviation and margins, for report.json."""
