@@ -302,14 +302,17 @@ def cmd_session(args: argparse.Namespace) -> int:
         written = write_session_plan(sp, _out(args), pdf=not args.no_pdf,
                                      diagnostics=args.diagnostics)
     rep = session_report(sp)
+    def count(n: int, word: str) -> str:
+        return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
     reps = sum(i["repetitions"] for i in rep["items"])
     plans = sum(len(i["plans"]) for i in rep["items"])
     print(f"planned session {rep['session']} for {rep['patient']['name']}"
-          f" ({rep['patient']['side']} foot): {len(rep['items'])} items,"
-          f" {reps} repetitions ({plans} distinct plans),"
+          f" ({rep['patient']['side']} foot): {count(len(rep['items']), 'item')},"
+          f" {count(reps, 'repetition')} ({count(plans, 'distinct plan')}),"
           f" duration {sp.duration:.1f} s, planned in {sp.planning_time:.1f} s")
     for it in rep["items"]:
-        print(f"  {it['item']}. {it['name']}: {it['repetitions']} repetitions at"
+        print(f"  {it['item']}. {it['name']}: {count(it['repetitions'], 'repetition')} at"
               f" {', '.join(f'{p:.0f}' for p in it['amplitudes_percent'])} %,"
               f" t = {it['start_s']:.1f} .. {it['end_s']:.1f} s")
     peaks = ", ".join(f"F{x['slider']} {x['min_force']:.1f}..{x['max_force']:.1f} N"

@@ -62,17 +62,22 @@ def _label(a: Axes, xlabel: str, ylabel: str, title: str) -> None:
     a.legend(fontsize=8)
 
 
+def _mm(bound: float | None) -> float | None:
+    return None if bound is None else 1e3 * bound
+
+
 def plot_setpoints(setpoints: Setpoints, ax: Sequence[Axes] | None = None) -> Figure:
-    """Slider velocity, acceleration and per-cycle jerk of a stream, with their limits."""
+    """Slider velocity (mm/s), acceleration (mm/s^2) and per-cycle jerk (mm/s^3) of a stream,
+    with their limits."""
     fig, axes = _axes(ax, 3, (6.4, 6.4))
     lim = setpoints.limits
-    rows = ((setpoints.dH, "dH [m/s]", lim.slider_velocity),
-            (setpoints.ddH, "ddH [m/s$^2$]", lim.slider_acceleration),
-            (setpoints.dddH, "dddH [m/s$^3$]", lim.slider_jerk))
+    rows = ((setpoints.dH, "dH [mm/s]", lim.slider_velocity),
+            (setpoints.ddH, "ddH [mm/s$^2$]", lim.slider_acceleration),
+            (setpoints.dddH, "dddH [mm/s$^3$]", lim.slider_jerk))
     for a, (val, label, bound) in zip(axes, rows, strict=True):
         for i in range(3):
-            a.plot(setpoints.t, val[:, i], lw=1, label=_LEGS[i])
-        _limit_lines(a, bound)
+            a.plot(setpoints.t, 1e3 * val[:, i], lw=1, label=_LEGS[i])
+        _limit_lines(a, _mm(bound))
         a.set_ylabel(label)
         a.grid(True, alpha=0.3)
     axes[0].set_title(f"Setpoints at {setpoints.rate:g} Hz (dashed: limits)")
@@ -82,13 +87,13 @@ def plot_setpoints(setpoints: Setpoints, ax: Sequence[Axes] | None = None) -> Fi
 
 
 def plot_safe_stop(stop: SafeStop, ax: Sequence[Axes] | None = None) -> Figure:
-    """Distance travelled (mm) and velocity (m/s) of each slider during a safe stop."""
+    """Distance travelled (mm) and velocity (mm/s) of each slider during a safe stop."""
     fig, axes = _axes(ax, 2, (6.4, 4.6))
     for i in range(3):
         axes[0].plot(1e3 * stop.t, 1e3 * (stop.H[:, i] - stop.H[0, i]), label=_LEGS[i])
-        axes[1].plot(1e3 * stop.t, stop.dH[:, i], label=_LEGS[i])
+        axes[1].plot(1e3 * stop.t, 1e3 * stop.dH[:, i], label=_LEGS[i])
     axes[0].set_ylabel("H - H(0) [mm]")
-    axes[1].set_ylabel("dH [m/s]")
+    axes[1].set_ylabel("dH [mm/s]")
     axes[1].set_xlabel("time from the stop command [ms]")
     axes[0].set_title(f"Safe stop: {1e3 * stop.duration:.1f} ms,"
                       f" {1e3 * np.abs(stop.distance).max():.2f} mm")

@@ -92,7 +92,7 @@ class Foot:
     def words(self) -> dict[str, tuple[str, str]]:
         """Axis -> (positive, negative) direction in words."""
         if self.side is None:
-            return {"sagittal": ("beta +", "beta -"), "frontal": ("alpha +", "alpha -")}
+            return {"sagittal": ("beta", "beta"), "frontal": ("alpha", "alpha")}
         return {"sagittal": ("plantarflexion (toes down)", "dorsiflexion (toes up)"),
                 "frontal": ("inversion (sole inward)", "eversion (sole outward)")}
 
@@ -202,7 +202,7 @@ def _axes(ax, n: int = 1, figsize=(7, 3.6)):
 
 def _direction_label(positive: str, negative: str, unit: str = "deg") -> str:
     """An axis label naming the direction of each sign: negative first (low end)."""
-    return f"\u2190 {negative}   [{unit}]   {positive} \u2192"
+    return f"\u2190 \u2212 {negative}   [{unit}]   + {positive} \u2192"
 
 
 def _direction_words(ax, positive: str, negative: str) -> None:
@@ -380,7 +380,8 @@ def plot_rom_path(plan: Any, ax=None, *, foot: Foot | None = None, resolution: f
     ax.contourf(fx, by, allowed, levels=[0.5, 1.5], colors=["#d9f0d9"])
     ax.contour(fx, by, ok, levels=[0.5], colors="C2", linewidths=1.2)
     ax.plot([], [], color="C2", lw=1.2, label="robot's reach (every workspace limit)")
-    ax.fill([], [], color="#d9f0d9", label="allowed: reachable and in the working range")
+    ax.fill([], [], color="#d9f0d9", label="allowed: reachable and in the working range"
+            if box is not None else "reachable")
     if box is not None:
         ax.plot(box[:, 0], box[:, 1], **{**_LIMIT, "ls": "-"}, label="patient's working range")
         a = foot.anatomical

@@ -311,24 +311,54 @@ def plan_programme(programme: Programme | str | Path, *, which: list[int] | None
 
 
 def programme_figure(programme: Programme, ax=None):
-    """End range (deg) of every movement direction over the sessions, with the limits."""
+    """End range (deg) of every item over the sessions, one panel per anatomical direction,
+    with the patient's working limit; sessions whose range was clipped are marked.
+
+    ``ax`` is None or a sequence of four axes (dorsiflexion, plantarflexion, inversion,
+    eversion).
+    """
     import matplotlib.pyplot as plt
 
+    directions = ("dorsiflexion", "plantarflexion", "inversion", "eversion")
+    words = {"dorsiflexion": "dorsiflexion (toes up)",
+             "plantarflexion": "plantarflexion (toes down)",
+             "inversion": "inversion (sole inward)", "eversion": "eversion (sole outward)"}
     if ax is None:
-        fig, ax = plt.subplots(figsize=(7, 3.8), layout="constrained")
+        fig, grid = plt.subplots(2, 2, figsize=(8, 5.4), sharex=True, layout="constrained")
+        axes = list(grid.ravel())
     else:
-        fig = ax.figure
+        axes = list(ax)
+        fig = axes[0].figure
     rows = programme.table()
-    keys = sorted({(r["item"], r["direction"]) for r in rows})
-    for c, (item, direction) in enumerate(keys):
-        sel = [r for r in rows if r["item"] == item and r["direction"] == direction]
-        colour = f"C{c % 10}"
-        ax.plot([r["session"] for r in sel], [r["range_deg"] for r in sel], "o-", ms=3,
-                color=colour, label=f"item {item}: {direction}")
-        ax.axhline(sel[0]["working_limit_deg"], color=colour, ls=":", lw=1)
-    ax.set_xlabel("session")
-    ax.set_ylabel("end range [deg]")
-    ax.set_title(f"{programme.config.name}: range of motion per session"
-                 " (dotted: working limits)")
-    ax.legend(fontsize=6, ncol=2)
+    items = sorted({(r["item"], r["name"]) for r in rows})
+    for a, direction in zip(axes, directions, strict=True):
+        sel = [r for r in rows if r["direction"] == direction]
+        for item, name in items:
+            mine = [r for r in sel if r["item"] == item]
+            if not mine:
+                continue
+            colour = f"C{(item - 1) % 10}"
+            a.plot([r["session"] for r in mine], [r["range_deg"] for r in mine], "o-", ms=3,
+                   color=colour, label=f"item {item}: {name}")
+            hit = [r for r in mine if r["clipped"]]
+            a.plot([r["session"] for r in hit], [r["range_deg"] for r in hit], "x", ms=6,
+                   color="k", label="clipped to the working limit less the margin")
+        limit = next((r["working_limit_deg"] for r in sel), None)
+        if limit is not None:
+            a.axhline(limit, color="C3", ls="--", lw=1.1, label="patient's working limit")
+            a.set_ylim(0.0, 1.12 * limit)
+        a.set_title(words[direction], fontsize=9)
+        a.grid(True, alpha=0.3)
+    for a in axes[2:]:
+        a.set_xlabel("session")
+    for a in axes[::2]:
+        a.set_ylabel("end range [deg]")
+    handles: dict[str, Any] = {}
+    for a in axes:
+        for h, label in zip(*a.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, h)
+    fig.legend(handles.values(), handles.keys(), loc="outside lower center", ncol=2,
+               fontsize=7, frameon=False)
+    fig.suptitle(f"{programme.config.name}: end range per session, {programme.patient.name}"
+                 f" ({programme.patient.side} foot)", fontsize=10)
     return fig

@@ -55,7 +55,7 @@ LAYERS = (
                   "prs3opt.workspace", "prs3opt.experiment")),
     ("plans and servo", ("prs3opt.plan", "prs3opt.plan_plots", "prs3opt.servo",
                          "prs3opt.control_plots", "prs3opt.plotting")),
-    ("report", ("prs3opt.report",)),
+    ("report", ("prs3opt.report_text", "prs3opt.report")),
     ("pipeline", ("prs3opt.pipeline",)),
     ("therapy", ("prs3opt.session", "prs3opt.programme")),
     ("writer", ("prs3opt.outputs",)),

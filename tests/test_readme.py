@@ -1,0 +1,54 @@
+"""Every Python block of the README, and of the documentation pages written as whole programs,
+runs as written, in a temporary folder (what it writes stays there).
+
+Each block runs as its own script (a batch's worker processes import the script that
+started them, so a block is a program of its own). The README's blocks run from an empty
+folder; a documentation page's blocks, like its commands, run "from the repository's
+folder": the temporary folder has a link to ``configs/``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Pages whose blocks are whole programs (the other pages' blocks are fragments that name
+#: a robot, a log or a folder of the reader's: docs/control.md, docs/identification.md).
+PAGES = ("docs/therapists.md", "docs/planning.md")
+
+
+def python_blocks(path: Path) -> list[str]:
+    """The ```python blocks of a Markdown file, in order."""
+    return re.findall(r"^```python\n(.*?)^```", path.read_text(), flags=re.S | re.M)
+
+
+def _run(blocks: list[str], folder: Path) -> None:
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    for k, code in enumerate(blocks, start=1):
+        script = folder / f"block{k}.py"
+        script.write_text(code)
+        proc = subprocess.run([sys.executable, str(script)], cwd=folder, env=env,
+                              capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, f"block {k}:\n{code}\n{proc.stderr[-3000:]}"
+
+
+def test_the_readme_python_blocks_run_as_written(tmp_path: Path) -> None:
+    blocks = python_blocks(ROOT / "README.md")
+    assert len(blocks) >= 2
+    _run(blocks, tmp_path)
+    assert (tmp_path / "out" / "plan" / "plan.csv").is_file()  # written where it runs
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("page", PAGES)
+def test_the_documentation_python_blocks_run_as_written(page: str, tmp_path: Path) -> None:
+    blocks = python_blocks(ROOT / page)
+    assert blocks
+    (tmp_path / "configs").symlink_to(ROOT / "configs", target_is_directory=True)
+    _run(blocks, tmp_path)
