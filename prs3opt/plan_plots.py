@@ -12,8 +12,8 @@ Every function takes a :class:`~prs3opt.plan.Plan` or a
   limits (forces, stroke, slider speed, foot-plate speed, the reachable workspace) on theirs.
 * Lengths are in mm, speeds in mm/s and deg/s, like the report's tables.
 * Each axis is fitted to its data (:func:`fit_axis`): a limit line near the data (within the
-  data's own span, or within :data:`prs3opt.report.CLOSE_TO_LIMIT` of its bound, the report's
-  "close" rule) is drawn and kept in view; a limit far from it is named in a note on the
+  data's own span, or within :data:`prs3opt.report_text.CLOSE_TO_LIMIT` of its bound, the
+  report's "close" rule) is drawn and kept in view; a limit far from it is named in a note on the
   axes, so that 20..50 N is not squashed by a 250 N limit.
 """
 
@@ -28,6 +28,7 @@ import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
 
+from prs3opt.report_text import CLOSE_TO_LIMIT
 from prs3opt.units import DEG, platform_angles
 
 __all__ = [
@@ -53,8 +54,8 @@ PLOT_SAMPLES = 4000
 #: A limit whose distance from the data is at most this many times the data's span is drawn.
 NEAR = 1.5
 #: A limit whose distance from the data is within this fraction of its bound is drawn (the
-#: report's CLOSE_TO_LIMIT: a limit the report calls close is always on the figure).
-CLOSE = 0.10
+#: report's rule: a limit the report calls close is always on the figure).
+CLOSE = CLOSE_TO_LIMIT
 
 _LIMIT = {"color": "C3", "ls": "--", "lw": 1.1}
 _ANATOMICAL = {"color": "0.45", "ls": ":", "lw": 1.0}

@@ -319,10 +319,9 @@ def programme_figure(programme: Programme, ax=None):
     """
     import matplotlib.pyplot as plt
 
-    directions = ("dorsiflexion", "plantarflexion", "inversion", "eversion")
-    words = {"dorsiflexion": "dorsiflexion (toes up)",
-             "plantarflexion": "plantarflexion (toes down)",
-             "inversion": "inversion (sole inward)", "eversion": "eversion (sole outward)"}
+    from prs3opt.report_text import DIRECTIONS as directions
+    from prs3opt.report_text import PLAIN as words
+
     if ax is None:
         fig, grid = plt.subplots(2, 2, figsize=(8, 5.4), sharex=True, layout="constrained")
         axes = list(grid.ravel())
