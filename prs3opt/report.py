@@ -56,6 +56,7 @@ __all__ = [
     "clinical_summary",
     "slider_summary",
     "prescription_summary",
+    "item_ranges",
     "plain_warnings",
     "figure_images",
     "render_html",
@@ -138,6 +139,30 @@ def prescription_summary(plan: Any, side: str) -> dict[str, Any]:
         "peak_speed_deg_s": float(np.hypot(dq[:, 1], dq[:, 2]).max()) / DEG,
         "height_mm": [1e3 * float(q[:, 0].min()), 1e3 * float(q[:, 0].max())],
     }
+
+
+def item_ranges(sp: Any) -> list[dict[str, Any]]:
+    """Per session item: the end range prescribed in each direction (movements; deg, at
+    100 %) and the largest reached in the item's full-range repetitions (deg, anatomical for
+    the patient's foot), from the session's dense samples."""
+    d = sp.dense
+    sign = platform_angles(sp.patient.side, inversion=1.0)[0]
+    sag, fro = d.q[:, 2], sign * d.q[:, 1]
+    out = []
+    for k, item in enumerate(sp.session.items):
+        segs = [s for s in sp.segments if s.item == k and s.scale == 1.0]
+        mask = np.zeros(d.t.size, dtype=bool)
+        for seg in segs:
+            mask |= (d.t >= seg.start) & (d.t <= seg.start + seg.duration)
+        reached = {}
+        if mask.any():
+            reached = {"plantarflexion": max(float(sag[mask].max()), 0.0) / DEG,
+                       "dorsiflexion": max(float(-sag[mask].min()), 0.0) / DEG,
+                       "inversion": max(float(fro[mask].max()), 0.0) / DEG,
+                       "eversion": max(float(-fro[mask].min()), 0.0) / DEG}
+        prescribed = {k2: v / DEG for k2, v in item.ranges().items()} if item.movement else {}
+        out.append({"prescribed_deg": prescribed, "reached_deg": reached})
+    return out
 
 
 def _robot_info(robot: Any) -> dict[str, Any]:
@@ -243,10 +268,11 @@ def _sections(report: dict[str, Any], messages: list[str]) -> list[tuple[str, An
     if kind == "session":
         rows = [[it["item"], it["name"], it["description"], it["repetitions"],
                  ", ".join(number(p, 0) for p in it["amplitudes_percent"]),
-                 f"{number(it['start_s'])} - {number(it['end_s'])}"]
+                 _reached_text(it), f"{number(it['start_s'])} - {number(it['end_s'])}"]
                 for it in report.get("items", [])]
         out.append(("table", (["#", "item", "movement", "repetitions",
-                               "amplitude of each [%]", "time [s]"], rows, None)))
+                               "amplitude of each [%]", "reached at 100 % [deg]",
+                               "time [s]"], rows, None)))
     elif report.get("prescription"):
         out += _prescription_sections(report["prescription"], report)
 
@@ -303,6 +329,16 @@ def _sections(report: dict[str, Any], messages: list[str]) -> list[tuple[str, An
                          f" least {number(stop.get('smallest_stroke_margin_mm', 0))} mm from"
                          " the ends of travel."))
     return out
+
+
+def _reached_text(item: dict[str, Any]) -> str:
+    """What a session item reaches at full range, against what it prescribes."""
+    got, want = item.get("reached_deg") or {}, item.get("prescribed_deg") or {}
+    if not got:
+        return "-"
+    shown = [d for d in DIRECTIONS if d in want] or [d for d in DIRECTIONS if got[d] > 0.05]
+    return ", ".join(f"{d} {number(got[d])}" + (f" of {number(want[d])}" if d in want else "")
+                     for d in shown) or "-"
 
 
 def _prescription_sections(p: dict[str, Any], report: dict[str, Any]) -> list[tuple[str, Any]]:
@@ -470,6 +506,8 @@ def session_report(sp: Any) -> dict[str, Any]:
             rep["sliders"] = slider_summary(sp.dense, sp.problem.limits)
         elif key == "limits":
             rep["clinical"] = clinical_summary(sp.dense.q, sp.patient)
+    for item, ranges in zip(rep.get("items", []), item_ranges(sp), strict=True):
+        item.update(ranges)
     rep["robot"] = _robot_info(sp.problem.robot)
     rep["warnings"] = plain_warnings(rep)
     return rep

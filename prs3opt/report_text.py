@@ -31,6 +31,7 @@ __all__ = [
     "BINDING",
     "LAG_DEVIATION_MM",
     "SLOWED",
+    "UNDER_REACH",
     "DIRECTIONS",
     "PLAIN",
     "MODES",
@@ -52,6 +53,8 @@ BINDING = 0.01
 LAG_DEVIATION_MM = 0.05
 #: Slower than the reference by more than this fraction counts as slowed down.
 SLOWED = 0.02
+#: A session item reaching less than this fraction of a prescribed end range is reported.
+UNDER_REACH = 0.95
 
 #: The anatomical directions, in the order of the report's tables.
 DIRECTIONS = ("dorsiflexion", "plantarflexion", "inversion", "eversion")
@@ -228,8 +231,9 @@ def plain_warnings(report: dict[str, Any]) -> list[str]:
     """Warnings in plain language from a report dict (report.json content).
 
     The notes (e.g. a programme's clipped ranges) come first, then every limit close to its
-    bound (:func:`is_close`), a plan slowed down by a binding limit, a setpoint stream
-    lagging behind the plan, and a tracking deviation.
+    bound (:func:`is_close`), a session item whose full-range repetitions reach less than
+    :data:`UNDER_REACH` of an end range it prescribes, a plan slowed down by a binding
+    limit, a setpoint stream lagging behind the plan, and a tracking deviation.
     """
     side = (report.get("clinical") or {}).get("side", "right")
     link = (report.get("robot") or {}).get("link_length_m")
@@ -239,6 +243,13 @@ def plain_warnings(report: dict[str, Any]) -> list[str]:
                           key=lambda kv: relative_margin(kv[1]) or np.inf):
         if is_close(name, m):
             out.append(_close_warning(name, m, side, link))
+    for it in report.get("items", []):
+        got = it.get("reached_deg") or {}
+        for direction, want in (it.get("prescribed_deg") or {}).items():
+            if want > 0.5 and direction in got and got[direction] < UNDER_REACH * want:
+                out.append(f"Item {it['item']} ({it['name']}) reaches {number(got[direction])}"
+                           f" deg of {direction} at full range, of the {number(want)} deg"
+                           " prescribed.")
     plans = []
     if report.get("kind") == "exercise":
         plans.append((report.get("exercise", "the exercise"), report.get("mode"),

@@ -258,3 +258,23 @@ def test_session_report_json_is_what_the_page_shows(left) -> None:
     rep = session_report(sp)
     assert json.loads(files["report.json"])["warnings"] == rep["warnings"]
     assert rep["robot"]["link_length_m"] == pytest.approx(0.25)  # MODEL.md, Table 1
+    # each item's end ranges as prescribed (the file's degrees) and as reached at 100 %
+    first, second = rep["items"]
+    assert first["prescribed_deg"] == pytest.approx({"inversion": 12.0, "eversion": 6.0})
+    assert first["reached_deg"]["inversion"] == pytest.approx(12.0, abs=1e-3)
+    assert second["reached_deg"]["plantarflexion"] == pytest.approx(14.0, abs=1e-3)
+    assert not any("reaches" in w for w in rep["warnings"])
+    text = _text(files["report.html"].decode())
+    assert "inversion 12.0 of 12.0, eversion 6.0 of 6.0" in text
+
+
+def test_an_item_that_falls_short_of_its_prescription_is_a_warning() -> None:
+    """A movement whose full-range repetitions reach 3.1 of the 12 deg it prescribes (the
+    default session's one-turn circumduction, faded in and out over half a turn each)."""
+    item = {"item": 3, "name": "circumduction",
+            "prescribed_deg": {"plantarflexion": 12.0, "dorsiflexion": 8.0},
+            "reached_deg": {"plantarflexion": 3.1, "dorsiflexion": 8.0, "inversion": 0.0,
+                            "eversion": 0.0}}
+    w = plain_warnings({"kind": "session", "items": [item]})
+    assert w == ["Item 3 (circumduction) reaches 3.1 deg of plantarflexion at full range, of"
+                 " the 12.0 deg prescribed."]
