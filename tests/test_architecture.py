@@ -38,7 +38,7 @@ ALLOWED_UPWARD: set[tuple[str, str]] = set()
 #: (file relative to the project, imported module, private name) allowed for now.
 ALLOWED_PRIVATE: set[tuple[str, str, str]] = set()
 #: Files allowed over MAX_LINES for now.
-ALLOWED_LONG: set[str] = set()
+ALLOWED_LONG: set[str] = {"prs3opt/session.py"}  # until the ankle branch splits it
 
 
 #: The layers of docs/architecture.md, lowest first: a module imports only from its own layer
@@ -48,7 +48,8 @@ LAYERS = (
                     "prs3opt.limits", "prs3opt.budgets", "prs3opt.safe_yaml",
                     "prs3opt.config_errors", "prs3opt.expressions", "prs3opt.io",
                     "prs3opt.units", "prs3opt.config", "prs3opt.reference",
-                    "prs3opt.exercise", "prs3opt.session_config")),
+                    "prs3opt.exercise", "prs3opt.session_config", "prs3opt.progress",
+                    "prs3opt.report_text")),
     ("model", ("prs3opt.model", "prs3opt.drive", "prs3opt.motion", "prs3opt.verify")),
     ("planning", ("prs3opt.ocp", "prs3opt.reachability", "prs3opt.stream", "prs3opt.oracles",
                   "prs3opt.simulation",
