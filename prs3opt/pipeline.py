@@ -24,6 +24,7 @@ from prs3opt.interrupts import checkpoint
 from prs3opt.limits import passed
 from prs3opt.model.ankle import AnkleTrack
 from prs3opt.plan import Plan, plan_exercise, raised_backoff, solve_within_limits
+from prs3opt.progress import phase
 from prs3opt.stream import (
     SafeStopEnvelope,
     Setpoints,
@@ -44,6 +45,14 @@ class RobotPlan:
     setpoints: Setpoints
     safe_stop: SafeStopEnvelope
     servo: Any = None  # prs3opt.servo.ServoReport when the servo step ran
+
+    def __repr__(self) -> str:
+        """The plan's and the stream's one-line reprs, the worst safe stop and the servo."""
+        stop = self.safe_stop
+        servo = "" if self.servo is None else (
+            f", servo {'meets' if self.servo.ok else 'MISSES'} its target")
+        return (f"<RobotPlan {self.plan!r}, {self.setpoints!r}, worst safe stop"
+                f" {1e3 * stop.duration:.0f} ms over {1e3 * stop.distance:.2f} mm{servo}>")
 
     def report(self) -> dict[str, Any]:
         """report.json: the plan's report with the setpoints, the safe stop and the servo."""
@@ -223,11 +232,13 @@ def prepare(source: Any, *, servo: bool = False, **plan_options: Any) -> RobotPl
     checkpoint("plan")
     plan = plan_exercise(source, **plan_options)
     checkpoint("setpoints")
+    phase("making the setpoint stream (Ruckig), re-checking it, and its safe stop")
     plan, sp, stop = stream_within_limits(plan)
     study = None
     if servo:
         from prs3opt.servo import servo_study
 
+        phase("designing the servo and simulating the closed loop")
         study = servo_study(plan.problem.robot, sp, plan.problem.load)
     checkpoint("planned")
     return RobotPlan(plan, sp, stop, study)

@@ -61,6 +61,7 @@ __all__ = [
     "platform_rotations",
     "ankle_positions",
     "misalignment_parts",
+    "ankle_displacement",
     "orientation_residual",
     "platform_reference",
     "ankle_target",
@@ -100,15 +101,21 @@ class AnkleTarget:
         into the objective).
     axes : tuple of numpy.ndarray, optional
         (u_tc, u_st) of :func:`axis_directions`, when the exercise is in anatomical angles.
+    side : {"right", "left"}
+        The patient's foot: which way the platform's y axis points for the foot (medial for
+        a right foot, lateral for a left; :func:`ankle_displacement`).
     """
 
     centre: tuple[float, float, float]
     pivot: str = "platform"
     axes: tuple[np.ndarray, np.ndarray] | None = field(default=None, compare=False)
+    side: str = field(default="right", compare=False)
 
     def __post_init__(self) -> None:
         if self.pivot not in PIVOTS:
             raise ValueError(f"pivot must be one of {PIVOTS}, got {self.pivot!r}")
+        if self.side not in ("right", "left"):
+            raise ValueError(f"side must be 'right' or 'left', got {self.side!r}")
 
     def targets(self, offset: np.ndarray) -> np.ndarray:
         """Where the ankle centre belongs: c + (0, 0, z_off), (N, 3), m."""
@@ -123,7 +130,7 @@ def ankle_target(patient: PatientConfig | None, pivot: str = "platform",
     if patient is None:
         return None
     axes = axis_directions(patient.ankle.axes, patient.side) if anatomical else None
-    return AnkleTarget(patient.ankle.position, pivot, axes)
+    return AnkleTarget(patient.ankle.position, pivot, axes, patient.side)
 
 
 @dataclass(frozen=True)
@@ -419,6 +426,14 @@ def misalignment_parts(ankle: np.ndarray, targets: np.ndarray
     return np.linalg.norm(d, axis=1), np.linalg.norm(d[:, :2], axis=1), np.abs(d[:, 2])
 
 
+def ankle_displacement(ankle: np.ndarray, targets: np.ndarray, side: str) -> np.ndarray:
+    """The ankle centre's displacement from its targets in the foot's words, (N, 3), m:
+    toward the toes (+x), toward the inside of the foot (medial: +y for a right foot, -y
+    for a left; the left foot mirrors the right across the x-z plane) and up (+z)."""
+    d = np.asarray(ankle, dtype=float) - np.asarray(targets, dtype=float)
+    return d * np.array([1.0, 1.0 if side == "right" else -1.0, 1.0])
+
+
 def orientation_residual(rot: np.ndarray, target: np.ndarray) -> np.ndarray:
     """The rotation angle between orientations R and R_f, (N,), rad: atan2(|w|, (tr M -
     1) / 2) of M = R^T R_f, with w the axial vector of M's antisymmetric part."""
@@ -439,7 +454,10 @@ def ankle_report(problem: Any, dense: Any) -> dict[str, Any]:
     ``ankle_misalignment``: the 3-D distance of the ankle centre from its place (the home
     centre raised by the reference's height offset), ``max`` and ``rms`` (m), the time of
     the largest, and its ``horizontal`` and ``vertical`` parts (``max``, ``rms``, m), with
-    the centre, the pivot and the limit (m or None). With anatomical angles,
+    the centre, the pivot, the limit (m or None), the foot's ``side`` and ``directions``:
+    the largest displacement toward the toes (``forward``), the heel (``backward``), the
+    inside and the outside of the foot (``medial``, ``lateral``), ``up`` and ``down`` (m,
+    >= 0; :func:`ankle_displacement`). With anatomical angles,
     ``foot_orientation``: the angle between the foot's orientation the exercise asks for
     and the platform's (``max``, ``rms``, rad, and the time of the largest), and the axes
     used (unit vectors in the platform frame).
@@ -447,14 +465,21 @@ def ankle_report(problem: Any, dense: Any) -> dict[str, Any]:
     target = problem.ankle
     if target is None or getattr(dense, "ankle", None) is None:
         return {}
-    total, horizontal, vertical = misalignment_parts(dense.ankle,
-                                                     target.targets(dense.ankle_offset))
+    targets = target.targets(dense.ankle_offset)
+    total, horizontal, vertical = misalignment_parts(dense.ankle, targets)
+    shift = ankle_displacement(dense.ankle, targets, target.side)
     i = int(np.argmax(total))
+    directions = {}
+    for j, (pos, neg) in enumerate((("forward", "backward"), ("medial", "lateral"),
+                                    ("up", "down"))):
+        directions[pos] = max(0.0, float(shift[:, j].max()))
+        directions[neg] = max(0.0, float(-shift[:, j].min()))
     out: dict[str, Any] = {"ankle_misalignment": {
         **_stats(total), "time": float(dense.t[i]),
         "horizontal": _stats(horizontal), "vertical": _stats(vertical),
         "centre": [float(v) for v in target.centre], "pivot": target.pivot,
-        "limit": problem.limits.ankle_misalignment_max}}
+        "limit": problem.limits.ankle_misalignment_max, "side": target.side,
+        "directions": directions}}
     wanted = getattr(problem.reference, "foot_rotations", None)
     foot = wanted(dense.progress) if wanted is not None else None
     if foot is not None:
