@@ -180,6 +180,9 @@ LIMITS: Mapping[str, LimitSpec] = _table(
               "the patient's working range in dorsiflexion (toes up)", source="patient"),
     LimitSpec("range_of_motion_beta_max", "beta", "rad", "upper",
               "the patient's working range in plantarflexion (toes down)", source="patient"),
+    LimitSpec("ankle_misalignment_max", "|A - (c + z_off e_z)|", "m", "upper",
+              "the distance the patient's ankle centre moves from its place", source="patient",
+              scale=0.01),
     LimitSpec("drive_thrust", "|F_i + m_r d2H_i/dt2 + b dH_i/dt + F_c sgn(dH_i/dt)|", "N",
               "upper", "the drive's thrust (the force with the rotor's inertia and friction)",
               symmetric=True, source="drive", scale=1.0),
@@ -202,7 +205,8 @@ LIMITS: Mapping[str, LimitSpec] = _table(
               scale=1e-3),
 )
 
-#: The keys a robot file's ``limits:`` may set, in the file's order.
+#: The keys a robot file's ``limits:`` may set, in the file's order (the patient's limits that
+#: :class:`~prs3opt.config.Limits` also carries, ``ankle_misalignment_max``, are not among them).
 ROBOT_LIMIT_KEYS: tuple[str, ...] = tuple(k for k, s in LIMITS.items() if s.source == "robot")
 
 
@@ -251,7 +255,9 @@ def nominal_bounds(limits: Any, rom: AngleBounds | None = None) -> dict[str, Any
     dict
         ``force_min``, ``force_max``: three values (one per slider, -inf / inf where
         dropped), present when one is finite; every other limit of the robot file that is
-        set; ``reachability`` (0, always); the four ``range_of_motion_*`` with ``rom``.
+        set; ``reachability`` (0, always); ``ankle_misalignment_max``, the patient's, when
+        set (judged where the checker has the patient's ankle centre); the four
+        ``range_of_motion_*`` with ``rom``.
         Limits dropped (``None``) are left out. Checks with a bound of their own source
         (``drive_thrust``, ``max_deviation``) are not here: their checkers know them.
     """
@@ -264,6 +270,9 @@ def nominal_bounds(limits: Any, rom: AngleBounds | None = None) -> dict[str, Any
         if key not in ("force_min", "force_max") and getattr(limits, key) is not None:
             out[key] = float(getattr(limits, key))
     out["reachability"] = 0.0
+    ankle = getattr(limits, "ankle_misalignment_max", None)
+    if ankle is not None:
+        out["ankle_misalignment_max"] = float(ankle)
     if rom is not None:
         for axis, (a_lo, a_hi) in zip(("alpha", "beta"), rom, strict=True):
             out[f"range_of_motion_{axis}_min"] = float(a_lo)

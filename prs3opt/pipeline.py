@@ -22,6 +22,7 @@ import numpy as np
 from prs3opt.exceptions import Prs3Error, SetpointError, VerificationError
 from prs3opt.interrupts import checkpoint
 from prs3opt.limits import passed
+from prs3opt.model.ankle import AnkleTrack
 from prs3opt.plan import Plan, plan_exercise, raised_backoff, solve_within_limits
 from prs3opt.progress import phase
 from prs3opt.stream import (
@@ -31,8 +32,8 @@ from prs3opt.stream import (
     smooth_setpoints,
 )
 
-__all__ = ["DROPPED_LIMIT_HEADROOM", "STREAM_ROUNDS", "RobotPlan", "prepare", "setpoints_for",
-           "control_samples", "stream_for", "stream_limits", "stream_backoff",
+__all__ = ["DROPPED_LIMIT_HEADROOM", "STREAM_ROUNDS", "RobotPlan", "ankle_track", "prepare",
+           "setpoints_for", "control_samples", "stream_for", "stream_limits", "stream_backoff",
            "stream_within_limits"]
 
 
@@ -127,7 +128,8 @@ def stream_for(problem: Any, dense: Any, trajectory: Any = None
         t, h, dh, ddh = dense.t, dense.H, dense.dH, dense.ddH
     try:
         sp = smooth_setpoints(robot, t, h, dh, ddh, load=problem.load, limits=limits,
-                              seed=dense.q[0], angle_bounds=problem.rom)
+                              seed=dense.q[0], angle_bounds=problem.rom,
+                              ankle=ankle_track(problem, dense, trajectory, t))
         stop = safe_stop_envelope(sp, limits=limits)
     except Prs3Error as exc:
         if type(exc) is not Prs3Error:
@@ -135,6 +137,25 @@ def stream_for(problem: Any, dense: Any, trajectory: Any = None
         reason = str(exc).strip().rstrip(":") or "Ruckig failed"
         raise SetpointError(f"the setpoint stream could not be made: {reason}") from exc
     return sp, stop
+
+
+def ankle_track(problem: Any, dense: Any, trajectory: Any = None,
+                t: np.ndarray | None = None) -> AnkleTrack | None:
+    """The patient's ankle centre and its target along a verified plan, for the stream's
+    re-check (None without a patient).
+
+    With the ``trajectory`` and the stream's cycle times ``t`` (s, :func:`control_samples`)
+    the target's height offset is the reference's at the trajectory's progress there, exact
+    at the stream's own times; otherwise the dense samples' (interpolated between them).
+    """
+    if problem.ankle is None or getattr(dense, "ankle_offset", None) is None:
+        return None
+    centre = np.asarray(problem.ankle.centre, dtype=float)
+    if trajectory is None or t is None:
+        return AnkleTrack(centre, dense.t, dense.ankle_offset)
+    offset = np.asarray(problem.reference.height_offset(trajectory.progress(t)),
+                        dtype=float).reshape(-1)
+    return AnkleTrack(centre, np.asarray(t, dtype=float), offset)
 
 
 def setpoints_for(plan: Plan) -> tuple[Setpoints, SafeStopEnvelope]:

@@ -35,8 +35,10 @@ from prs3opt.exercise import (
     combine_overrides,
     load_exercise,
     validate_overrides,
+    with_patient_limits,
 )
 from prs3opt.limits import DEFAULT_BACKOFF, LIMITS, Margin, nominal_bounds, spec
+from prs3opt.model.ankle import ankle_report, ankle_target, platform_reference
 from prs3opt.model.load import Load
 from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, OcpSolution, all_blocks, check_feasibility, solve_ocp
@@ -44,9 +46,9 @@ from prs3opt.progress import phase
 from prs3opt.verify import Verification, verification_error, verify
 
 __all__ = ["Plan", "Backoff", "BACKOFF_ROUNDS", "BACKOFF_SAFETY", "CSV_COLUMNS", "CSV_UNITS",
-           "dense_table", "dense_csv", "dense_dataframe",
+           "ANKLE_COLUMNS", "dense_columns", "dense_table", "dense_csv", "dense_dataframe",
            "backoff_limits", "raised_backoff", "plan_exercise", "solve_within_limits",
-           "build_problem"]
+           "build_problem", "exercise_reference"]
 
 #: Most solves of one plan: the first, and the re-solves with a raised back-off.
 BACKOFF_ROUNDS = 4
@@ -167,7 +169,13 @@ CSV_UNITS: dict[str, str] = {
     **{f"dH{i}": "m/s" for i in (1, 2, 3)}, **{f"ddH{i}": "m/s^2" for i in (1, 2, 3)},
     **{f"F{i}": "N" for i in (1, 2, 3)}, **{f"dddH{i}": "m/s^3" for i in (1, 2, 3)},
     "omega": "rad/s", "z_ref": "m", "alpha_ref": "rad", "beta_ref": "rad", "progress": "s",
+    "ankle_x": "m", "ankle_y": "m", "ankle_z": "m",
 }
+
+
+#: The columns plan.csv gains with a patient: the ankle centre's position in G, m (equal to
+#: the patient's ``ankle.centre`` at the home pose).
+ANKLE_COLUMNS = ("ankle_x", "ankle_y", "ankle_z")
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,6 +263,7 @@ class Plan:
             "backoff": self.backoff.to_dict(self.problem, self.verification.margins),
             "tracking_deviation": self.deviation(),
             "limits": self.problem.limits.model_dump(),
+            **ankle_report(self.problem, d),
         }
 
     def csv_text(self) -> str:
@@ -267,9 +276,10 @@ class Plan:
         Returns
         -------
         pandas.DataFrame
-            One row per dense sample with the columns of plan.csv (:data:`CSV_COLUMNS`) in
+            One row per dense sample with the columns of plan.csv (:func:`dense_columns`) in
             SI units: the time ``t`` (s), the pose, its rates, the parasitic motion, the
-            sliders and their forces (N), the foot plate's angular speed and the reference.
+            sliders and their forces (N), the foot plate's angular speed, the reference and,
+            with a patient, the ankle centre ``ankle_x, ankle_y, ankle_z`` (m, in G).
             ``df.attrs["units"]`` maps every column to its unit (:data:`CSV_UNITS`).
 
         Examples
@@ -299,11 +309,19 @@ class Plan:
 
 
 def dense_table(d: Any) -> np.ndarray:
-    """The dense samples as one array, a column per name of :data:`CSV_COLUMNS` (SI)."""
+    """The dense samples as one array, a column per name of :func:`dense_columns` (SI)."""
     cols = [d.t[:, None], d.q, d.dq, d.ddq, d.x[:, None], d.y[:, None], d.gamma[:, None],
             d.H, d.dH, d.ddH, d.F, d.dddH, np.linalg.norm(d.omega, axis=1)[:, None],
             d.q_ref, d.progress[:, None]]
+    if getattr(d, "ankle", None) is not None:  # the patient's ankle centre, m, in G
+        cols.append(d.ankle)
     return np.hstack(cols)
+
+
+def dense_columns(d: Any) -> list[str]:
+    """The column names of :func:`dense_table` for these samples: :data:`CSV_COLUMNS`, then
+    :data:`ANKLE_COLUMNS` when the samples carry the patient's ankle centre."""
+    return [*CSV_COLUMNS, *(ANKLE_COLUMNS if getattr(d, "ankle", None) is not None else ())]
 
 
 def dense_dataframe(d: Any, segments: Any = None) -> Any:
@@ -322,13 +340,14 @@ def dense_dataframe(d: Any, segments: Any = None) -> Any:
     Returns
     -------
     pandas.DataFrame
-        The columns of plan.csv (:data:`CSV_COLUMNS`, SI), then the timeline's;
+        The columns of plan.csv (:func:`dense_columns`, SI), then the timeline's;
         ``attrs["units"]`` maps every column to its unit (:data:`CSV_UNITS`).
     """
     import pandas as pd
 
-    df = pd.DataFrame(dense_table(d), columns=CSV_COLUMNS)
-    df.attrs["units"] = dict(CSV_UNITS)
+    columns = dense_columns(d)
+    df = pd.DataFrame(dense_table(d), columns=columns)
+    df.attrs["units"] = {c: CSV_UNITS[c] for c in columns}
     if segments:
         starts = np.array([s.start for s in segments])
         k = np.clip(np.searchsorted(starts, d.t, side="right") - 1, 0, len(segments) - 1)
@@ -347,10 +366,10 @@ def dense_dataframe(d: Any, segments: Any = None) -> Any:
 
 
 def dense_csv(d: Any) -> str:
-    """plan.csv of dense samples: the columns of :data:`CSV_COLUMNS`, one row per sample."""
-    table = dense_table(d)
+    """plan.csv of dense samples: the columns of :func:`dense_columns`, one row per sample."""
+    table, header = dense_table(d), dense_columns(d)
     buf = io.StringIO()
-    np.savetxt(buf, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="",
+    np.savetxt(buf, table, delimiter=",", header=",".join(header), comments="",
                fmt="%.10g")
     return buf.getvalue()
 
@@ -406,15 +425,39 @@ def build_problem(exercise: PlanningExercise, *, mode: str | None = None,
     patient = load_patient_config(ppath) if ppath is not None else None
     ex.check_patient(patient)
     mode = mode or ex.mode
-    reference = ex.build_reference()
-    lim = ex.limits_for(robot.limits, robot_file=robot.config.source)
+    reference = exercise_reference(ex, patient)
+    lim = with_patient_limits(ex.limits_for(robot.limits, robot_file=robot.config.source),
+                              patient)
     pjson = patient.model_dump_json() if patient is not None else "none"
     return OcpProblem(
         robot=robot, reference=reference, mode=mode, limits=lim,
         rom=patient.angle_bounds() if patient is not None else None,
         load=Load.from_patient(patient),
         options=ex.ocp, key=_structure_key(ex, robot, pjson, mode),
+        ankle=ankle_target(patient, ex.pivot, ex.angles == "anatomical"),
     ), ex
+
+
+def exercise_reference(ex: PlanningExercise, patient: Any) -> Any:
+    """The whole reference of an exercise as platform poses: its ``pivot:`` and ``angles:``
+    applied with the patient's ankle (:func:`prs3opt.model.ankle.platform_reference`).
+
+    Raises
+    ------
+    ConfigError
+        Where an anatomical pose has no nearest platform pose to round-off.
+    """
+    work = [w for w, on in (("mapping the foot's anatomical angles to platform poses",
+                             ex.angles == "anatomical"),
+                            ("keeping the ankle centre's height (pivot: ankle)",
+                             ex.pivot == "ankle")) if on]
+    if work and patient is not None:
+        phase(" and ".join(work))
+    try:
+        return platform_reference(ex.build_reference(), pivot=ex.pivot, angles=ex.angles,
+                                  patient=patient)
+    except ValueError as exc:
+        raise ConfigError(f"{ex.source}: reference: {exc}") from None
 
 
 def plan_exercise(source: str | Path | PlanningExercise, *, mode: str | None = None,

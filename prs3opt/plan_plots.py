@@ -11,6 +11,8 @@ Every function takes a :class:`~prs3opt.plan.Plan` or a
 * The patient's working range is drawn on the angle figures and the path figure; the robot's
   limits (forces, stroke, slider speed, foot-plate speed, the reachable workspace) on theirs.
 * Lengths are in mm, speeds in mm/s and deg/s, like the report's tables.
+* The patient's ankle centre moves toward the toes or the heel, the inside (medial) or the
+  outside (lateral) of the foot, up or down (:func:`plot_ankle`), for either foot.
 * Each axis is fitted to its data (:func:`fit_axis`): a limit line near the data (within the
   data's own span, or within :data:`prs3opt.report_text.CLOSE_TO_LIMIT` of its bound, the
   report's "close" rule) is drawn and kept in view; a limit far from it is named in a note on the
@@ -42,6 +44,7 @@ __all__ = [
     "plot_forces",
     "plot_sliders",
     "plot_rom_path",
+    "plot_ankle",
     "plot_timeline",
     "plan_figures",
 ]
@@ -405,6 +408,66 @@ def plot_rom_path(plan: Any, ax=None, *, foot: Foot | None = None, resolution: f
     return fig
 
 
+def _shade_rests(ax, plan: Any) -> None:
+    """A session's rests in grey (nothing for a single exercise)."""
+    for seg in getattr(plan, "segments", None) or ():
+        if seg.kind == "rest":
+            ax.axvspan(seg.start, seg.start + seg.duration, color="0.92", lw=0)
+
+
+def plot_ankle(plan: Any, ax=None, *, foot: Foot | None = None):
+    """How far the patient's ankle centre moves from its place (mm) over time (s): two
+    panels.
+
+    The top panel: the distance in all, its horizontal part (toward the toes or the heel,
+    and sideways) and its vertical part, with the patient's limit
+    ``ankle_misalignment_max`` when it is near (:func:`fit_axis`). The bottom panel: the
+    displacement toward the toes (+) / the heel (-), the inside (medial, +) / the outside
+    (lateral, -) of the foot and up (+) / down (-), for either foot
+    (:func:`prs3opt.model.ankle.ankle_displacement`). ``ax`` is None or a sequence of two
+    axes.
+    """
+    from prs3opt.model.ankle import ankle_displacement, misalignment_parts
+
+    foot = foot or foot_of(plan)
+    fig, axes = _axes(ax, 2, (7, 5.4))
+    d, target = plan.dense, plan.problem.ankle
+    targets = target.targets(d.ankle_offset)
+    parts = [1e3 * v for v in misalignment_parts(d.ankle, targets)]
+    for v, label, style, colour in zip(
+            parts, ("in all", "horizontal (forward, back, sideways)", "vertical (up, down)"),
+            ("-", "--", ":"), ("C0", "C8", "C4"), strict=True):
+        axes[0].plot(d.t, v, color=colour, ls=style, lw=1.5 if style == "-" else 1.2,
+                     label=label)
+    bound = plan.problem.limits.ankle_misalignment_max
+    fit_axis(axes[0], [*parts, [0.0]],
+             [(None if bound is None else 1e3 * bound, "patient's limit", _LIMIT)], unit="mm")
+    if bound is None:
+        axes[0].text(0.01, 0.97, "no limit set (ankle_misalignment_max)",
+                     transform=axes[0].transAxes, fontsize=6.5, color="0.35", va="top")
+    axes[0].set_ylabel("distance from its place [mm]", fontsize=9)
+    shift = 1e3 * ankle_displacement(d.ankle, targets, target.side)
+    for j, (label, colour) in enumerate((("toward the toes + / the heel −", "C1"),
+                                         ("inward (medial) + / outward (lateral) −", "C2"),
+                                         ("up + / down −", "C4"))):
+        axes[1].plot(d.t, shift[:, j], color=colour, lw=1.2, label=label)
+    fit_axis(axes[1], [shift, [0.0]], unit="mm")
+    axes[1].axhline(0.0, color="0.5", lw=0.6)
+    axes[1].set_ylabel("displacement [mm]", fontsize=9)
+    axes[1].set_xlabel("t [s]")
+    axes[1].legend(fontsize=7, loc="lower right", ncol=3, frameon=False,
+                   bbox_to_anchor=(1.0, 1.0), borderaxespad=0.1)
+    for a in axes:
+        _shade_rests(a, plan)
+        a.grid(True, alpha=0.3)
+    about = ("the ankle keeps its height" if target.pivot == "ankle"
+             else "turning about the foot plate's centre")
+    who = f"{foot.side} foot" if foot.side else "the patient's foot"
+    rests = ", grey: rests" if getattr(plan, "segments", None) else ""
+    _header(axes[0], f"{_title_name(plan)}: the ankle centre, {who} ({about}{rests})")
+    return fig
+
+
 def plot_timeline(session_plan: Any, ax=None, *, foot: Foot | None = None):
     """The whole session over time: both foot angles (deg, signed as on every figure), the
     rests shaded and each item's number over its repetitions."""
@@ -448,19 +511,23 @@ class _Thinned:
         step = max(1, int(np.ceil(d.t.size / n)))
         idx = np.unique(np.r_[np.arange(0, d.t.size, step), d.t.size - 1])
         self.dense = dataclasses.replace(d, **{
-            f.name: getattr(d, f.name)[idx] for f in dataclasses.fields(d)})
+            f.name: getattr(d, f.name)[idx] for f in dataclasses.fields(d)
+            if getattr(d, f.name) is not None})
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._inner, name)
 
 
 def plan_figures(plan: Any, *, samples: int = PLOT_SAMPLES) -> dict:
-    """Every figure of a plan (``angles``, ``forces``, ``sliders``, ``rom_path``) or of a
-    session (and ``timeline``), by file stem, drawn from at most ``samples`` samples a line."""
+    """Every figure of a plan (``angles``, ``forces``, ``sliders``, ``rom_path``, and
+    ``ankle`` with a patient) or of a session (and ``timeline``), by file stem, drawn from
+    at most ``samples`` samples a line."""
     view = _Thinned(plan, samples)
     foot = foot_of(plan)
     figs = {"angles": plot_angles(view, foot=foot), "forces": plot_forces(view),
             "sliders": plot_sliders(view), "rom_path": plot_rom_path(view, foot=foot)}
+    if getattr(plan.dense, "ankle", None) is not None and plan.problem.ankle is not None:
+        figs["ankle"] = plot_ankle(view, foot=foot)
     if getattr(plan, "segments", None) is not None:
         figs["timeline"] = plot_timeline(view, foot=foot)
     return figs

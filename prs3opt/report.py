@@ -7,6 +7,8 @@ HTML, the PDF and report.json never disagree:
   degrees, for the patient's side): a session's items, or a single exercise's prescription
   (:func:`prescription_summary`);
 * the range of motion reached against the patient's working and anatomical limits;
+* how far the patient's ankle centre moves from its place, in mm and the foot's directions,
+  against the patient's limit (:func:`prs3opt.report_text.ankle_words`);
 * the duration; the lowest and highest actuator forces against their limits;
 * every safety margin of the dense check, in plain words and units
   (:mod:`prs3opt.report_text`);
@@ -34,11 +36,13 @@ import numpy as np
 
 from prs3opt.config import PatientConfig
 from prs3opt.report_text import (
+    ANKLE_DIRECTIONS,
     BINDING,
     CLOSE_TO_LIMIT,
     DIRECTIONS,
     MODES,
     PLAIN,
+    ankle_words,
     is_close,
     limit_description,
     margin_text,
@@ -118,13 +122,19 @@ def prescription_summary(plan: Any, side: str) -> dict[str, Any]:
     """A single exercise's prescription in anatomical terms, from its reference motion.
 
     Returns the repetitions and rests (s), the prescribed and planned durations (s), the end
-    range prescribed in each direction (deg, for the patient's ``side``) and the fastest
-    prescribed foot-angle speed (deg/s), sampled at 1 kHz over the reference.
+    range prescribed in each direction (deg, for the patient's ``side``), the fastest
+    prescribed foot-angle speed (deg/s), sampled at 1 kHz over the reference, and what the
+    angles are about (``angles``: ``platform`` or ``anatomical``, the ankle's talocrural and
+    subtalar axes). An exercise about the ankle (``pivot:``, ``angles:``) is read as written:
+    its own angles and height offset, before they are mapped to platform poses.
     """
     ref = plan.problem.reference
+    anatomical = getattr(ref, "axes", None) is not None
+    written = getattr(ref, "inner", ref)  # prs3opt.model.ankle.PlatformReference's own
     t = np.linspace(0.0, ref.duration, int(np.ceil(ref.duration * 1000.0)) + 1)
-    q, dq, _, _ = ref.evaluate(t)
-    sign = platform_angles(side, inversion=1.0)[0]
+    q, dq, _, _ = written.evaluate(t)
+    # anatomical angles are (inversion, plantarflexion) for either foot
+    sign = 1.0 if anatomical else platform_angles(side, inversion=1.0)[0]
     sag, fro = q[:, 2], sign * q[:, 1]
     ends = {"plantarflexion": sag.max(), "dorsiflexion": -sag.min(),
             "inversion": fro.max(), "eversion": -fro.min()}
@@ -137,6 +147,7 @@ def prescription_summary(plan: Any, side: str) -> dict[str, Any]:
         "directions": [{"direction": k, "prescribed_deg": max(float(ends[k]), 0.0) / DEG}
                        for k in DIRECTIONS],
         "peak_speed_deg_s": float(np.hypot(dq[:, 1], dq[:, 2]).max()) / DEG,
+        "angles": "anatomical" if anatomical else "platform",
         "height_mm": [1e3 * float(q[:, 0].min()), 1e3 * float(q[:, 0].max())],
     }
 
@@ -221,6 +232,9 @@ CAPTIONS = {
     "forces": "Actuator forces (positive: pushing up) with the force limits that are near.",
     "sliders": "Actuator positions and speeds, with the ends of travel and the speed limit.",
     "rom_path": "The path of the foot in the patient's working range and the robot's reach.",
+    "ankle": "How far the patient's ankle centre moves from its place (mm), with the"
+             " patient's limit when it is near, and in which direction: toward the toes or"
+             " the heel, inward or outward, up or down.",
     "timeline": "The whole session: both foot angles over time, the rests in grey.",
 }
 
@@ -289,6 +303,7 @@ def _sections(report: dict[str, Any], messages: list[str]) -> list[tuple[str, An
                          " anatomical range (the patient file's working fraction)."))
     out.append(("table", (["direction", "reached [deg]", "working limit [deg]",
                            "anatomical limit [deg]", "% of working limit"], rows, classes)))
+    out += _ankle_sections(report)
 
     out.append(("h", "Actuator forces"))
     out.append(("p", "A positive force pushes the slider up, a negative one pulls it down."))
@@ -331,6 +346,34 @@ def _sections(report: dict[str, Any], messages: list[str]) -> list[tuple[str, An
     return out
 
 
+def _ankle_sections(report: dict[str, Any]) -> list[tuple[str, Any]]:
+    """The ankle's alignment: the words, the distances (largest, RMS) and the directions,
+    mm; nothing without a patient."""
+    words = ankle_words(report)
+    if not words:
+        return []
+    a = report["ankle_misalignment"]
+    m = (report.get("margins") or {}).get("ankle_misalignment_max")
+    close = "close" if m is not None and is_close("ankle_misalignment_max", m) else ""
+    rows = [[what, number(1e3 * part["max"]), number(1e3 * part["rms"])] for what, part in (
+        ("in all", a), ("forward, back or sideways", a["horizontal"]),
+        ("up or down", a["vertical"]))]
+    rows[0].append("-" if a.get("limit") is None else number(1e3 * a["limit"]))
+    for r in rows[1:]:
+        r.append("")
+    out: list[tuple[str, Any]] = [("h", "The ankle's alignment"), ("p", " ".join(words[:2]))]
+    out += [("p", w) for w in words[2:]]
+    out.append(("table", (["the ankle centre from its place", "largest [mm]", "RMS [mm]",
+                           "limit [mm]"], rows, [close, "", ""])))
+    directions = a.get("directions") or {}
+    if directions:
+        out.append(("table", (["the ankle centre moves", "at most [mm]"],
+                              [[w, number(1e3 * directions[k])]
+                               for k, w in ANKLE_DIRECTIONS.items() if k in directions],
+                              None)))
+    return out
+
+
 def _reached_text(item: dict[str, Any]) -> str:
     """What a session item reaches at full range, against what it prescribes."""
     got, want = item.get("reached_deg") or {}, item.get("prescribed_deg") or {}
@@ -351,6 +394,10 @@ def _prescription_sections(p: dict[str, Any], report: dict[str, Any]) -> list[tu
             f" prescribed{'' if not rests else ' with rests of ' + ', '.join(rests)}; planned"
             f" in {number(p['planned_duration'])} s. Fastest prescribed foot-angle speed:"
             f" {number(p['peak_speed_deg_s'])} deg/s.")
+    if p.get("angles") == "anatomical":
+        text += (" The angles are about the ankle's own axes: dorsi/plantarflexion about the"
+                 " talocrural axis, inversion/eversion about the subtalar axis (the foot"
+                 " plate's tilt that comes closest is in the range of motion below).")
     rows = [[PLAIN[d["direction"]], number(d["prescribed_deg"])] for d in p["directions"]]
     return [("p", text), ("table", (["direction", "prescribed end range [deg]"], rows, None))]
 

@@ -11,7 +11,9 @@ page, the PDF and the command line say the same thing:
   lengths and their rates in mm, mm/s, mm/s², mm/s³, the links' reach as an angle;
 * :func:`is_close`: one rule for "close to its limit", shared by the warnings and the yellow
   rows of the tables, so the page never shows a green "no warnings" box above a yellow row;
-* :func:`plain_warnings`: the warnings in plain words.
+* :func:`plain_warnings`: the warnings in plain words;
+* :func:`ankle_words`: how far the patient's ankle centre moves from its place, in mm and
+  the foot's directions (toward the toes or the heel, inward or outward, up or down).
 
 Numbers never read "-0.0": a value that rounds to zero is shown as 0 (:func:`number`).
 """
@@ -32,7 +34,9 @@ __all__ = [
     "LAG_DEVIATION_MM",
     "SLOWED",
     "UNDER_REACH",
+    "FOOT_RESIDUAL",
     "DIRECTIONS",
+    "ANKLE_DIRECTIONS",
     "PLAIN",
     "MODES",
     "number",
@@ -43,6 +47,7 @@ __all__ = [
     "is_close",
     "margin_text",
     "plain_warnings",
+    "ankle_words",
 ]
 
 #: A limit whose margin is below this fraction of its bound is reported as close.
@@ -56,12 +61,22 @@ SLOWED = 0.02
 #: A session item reaching less than this fraction of a prescribed end range is reported.
 UNDER_REACH = 0.95
 
+#: A foot orientation that differs from the prescribed (anatomical) one by more than this
+#: (deg) is reported.
+FOOT_RESIDUAL = 2.0
+
 #: The anatomical directions, in the order of the report's tables.
 DIRECTIONS = ("dorsiflexion", "plantarflexion", "inversion", "eversion")
 #: Each direction in plain words.
 PLAIN = {
     "dorsiflexion": "dorsiflexion (toes up)", "plantarflexion": "plantarflexion (toes down)",
     "inversion": "inversion (sole inward)", "eversion": "eversion (sole outward)",
+}
+#: The directions the ankle centre moves in (report.json's
+#: ``ankle_misalignment.directions``), in words, in the order of the report's table.
+ANKLE_DIRECTIONS = {
+    "forward": "toward the toes", "backward": "toward the heel",
+    "medial": "inward (medial)", "lateral": "outward (lateral)", "up": "up", "down": "down",
 }
 #: What each planning mode does with the prescription, in words.
 MODES = {
@@ -273,10 +288,82 @@ def plain_warnings(report: dict[str, Any]) -> list[str]:
     if sp.get("lagging_cycles") and dev > LAG_DEVIATION_MM:
         out.append(f"The setpoint stream lags behind the plan in {sp['lagging_cycles']} control"
                    f" cycles (largest actuator deviation {number(dev, 2)} mm).")
+    foot = report.get("foot_orientation") or {}
+    if foot.get("max", 0.0) > FOOT_RESIDUAL * DEG:
+        out.append("The robot cannot turn the foot exactly as the exercise asks about the"
+                   " ankle's axes (the foot plate cannot turn about the vertical): the foot's"
+                   " orientation differs from the prescribed one by up to"
+                   f" {number(foot['max'] / DEG)} deg, at {number(foot['time'])} s.")
     dev = report.get("tracking_deviation") or {}
     if report.get("mode") == "track" and dev.get("max_abs"):
         worst = max(dev["max_abs"][1:])
         if worst > 0.5 * DEG:
             out.append(f"The motion departs from the exercise by up to {number(worst / DEG)}"
                        " deg because a limit binds.")
+    return out
+
+
+# ====================================================================== the ankle
+def _pivot_words(report: dict[str, Any], a: dict[str, Any], what: str) -> str:
+    """What the exercise (or each session item) turns about, and what that does."""
+    items = [it for it in report.get("items", []) if it.get("pivot")]
+    about_ankle = [it["item"] for it in items if it["pivot"] == "ankle"]
+    if items and about_ankle and len(about_ankle) < len(items):
+        which = ", ".join(str(k) for k in about_ankle)
+        many = len(about_ankle) > 1
+        return (f"Item{'s' if many else ''} {which} turn{'' if many else 's'} about the"
+                " ankle (pivot: ankle): the foot plate rises and sinks with the tilt so that"
+                " the ankle centre keeps its height; the others turn about the foot plate's"
+                " centre (pivot: platform).")
+    if (about_ankle if items else a["pivot"] == "ankle"):
+        return ("The foot plate rises and sinks with the tilt so that the ankle centre keeps"
+                f" its height (the {what} turns about the ankle, pivot: ankle). The drag"
+                " forward, back and sideways remains: the robot cannot slide the plate"
+                " horizontally.")
+    return (f"The {what} turns about the foot plate's centre (pivot: platform); turning about"
+            " the ankle (pivot: ankle) would keep the ankle centre's height and remove the"
+            f" {number(1e3 * a['vertical']['max'])} mm up or down.")
+
+
+def ankle_words(report: dict[str, Any]) -> list[str]:
+    """How far the patient's ankle centre moves from its place, in a clinician's words (mm,
+    the foot's directions, deg), one paragraph each; empty without a patient.
+
+    Reads report.json's ``ankle_misalignment`` (and ``foot_orientation``, ``margins``); the
+    limit is named in the words of its one definition (:data:`prs3opt.limits.LIMITS`).
+    """
+    a = report.get("ankle_misalignment")
+    if not a:
+        return []
+    side = a.get("side") or (report.get("clinical") or {}).get("side", "right")
+    what = "session" if report.get("kind") == "session" else "exercise"
+    cx, cy, cz = (1e3 * v for v in a["centre"])
+    cy = cy if side == "right" else -cy  # medial +
+    where = []
+    if abs(cx) >= 0.5:
+        where.append(f"{number(abs(cx), 0)} mm toward the {'toes' if cx > 0 else 'heel'}")
+    if abs(cy) >= 0.5:
+        where.append(f"{number(abs(cy), 0)} mm {'inward' if cy > 0 else 'outward'}")
+    place = f" and {', '.join(where)}" if where else ""
+    out = [f"The robot turns the foot plate; the patient's ankle centre, {number(cz, 0)} mm"
+           f" above the plate's centre{place}, moves with it. During the {what} it moves up"
+           f" to {number(1e3 * a['max'])} mm from its place (at {number(a['time'])} s; on"
+           f" average, RMS, {number(1e3 * a['rms'])} mm): up to"
+           f" {number(1e3 * a['horizontal']['max'])} mm forward, back or sideways and"
+           f" {number(1e3 * a['vertical']['max'])} mm up or down."]
+    out.append(_pivot_words(report, a, what))
+    words = spec("ankle_misalignment_max").words
+    if a.get("limit") is not None:
+        m = (report.get("margins") or {}).get("ankle_misalignment_max")
+        used = f" ({percent(1.0 - relative_margin(m))} of it used)" if m else ""
+        out.append(f"Limit on {words}: {number(1e3 * a['limit'])} mm{used}.")
+    else:
+        out.append(f"No limit is set on {words} (ankle_misalignment_max, in m, in the patient"
+                   " file or the exercise).")
+    foot = report.get("foot_orientation")
+    if foot:
+        out.append("The exercise is prescribed about the ankle's anatomical axes; the robot"
+                   " comes as close as it can: the foot's orientation stays within"
+                   f" {number(foot['max'] / DEG)} deg of the prescribed one (RMS"
+                   f" {number(foot['rms'] / DEG)} deg).")
     return out

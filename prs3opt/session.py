@@ -25,10 +25,11 @@ Planning (:func:`plan_session`): every distinct repetition (item and amplitude) 
 once with :func:`prs3opt.plan.plan_exercise` (each starts and ends at rest at the session's
 common pose, and is verified densely on its own); identical repetitions reuse that plan
 when the patient's load does not depend on time. The repetitions and the rests between them
-are joined at rest into one trajectory, which is verified *as a whole* on a dense grid
-against the session's limits with :func:`prs3opt.verify.verify` (the same checks as every
-plan), and turned into one Ruckig setpoint stream with its safe-stop envelope by the same
-function as an exercise's (:func:`prs3opt.pipeline.stream_for`). The report data is made by
+are joined at rest into one trajectory (:mod:`prs3opt.session_trajectory`), which is
+verified *as a whole* on a dense grid against the session's limits with
+:func:`prs3opt.verify.verify` (the same checks as every plan), and turned into one Ruckig
+setpoint stream with its safe-stop envelope by the same function as an exercise's
+(:func:`prs3opt.pipeline.stream_for`). The report data is made by
 :func:`prs3opt.report.session_report`; :func:`prs3opt.outputs.write_session_plan` writes
 plan.csv, setpoints.csv, report.json, the figures, report.html and report.pdf as one folder,
 only after every check has passed.
@@ -41,9 +42,8 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from prs3opt.budgets import check_duration, check_samples
@@ -73,15 +73,16 @@ from prs3opt.exercise import (
     check_tightens,
     combine_overrides,
     load_exercise,
+    with_patient_limits,
 )
 from prs3opt.limits import Margin, passed
+from prs3opt.model.ankle import ankle_report, ankle_target
 from prs3opt.model.load import Load
 from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, time_invariant_load
 from prs3opt.pipeline import stream_for
 from prs3opt.plan import Plan, dense_dataframe, plan_exercise, raised_backoff, solve_within_limits
 from prs3opt.progress import phase, scope, steps
-from prs3opt.reference import Reference
 from prs3opt.session_config import (
     MOVEMENTS,
     SessionConfig,
@@ -89,6 +90,12 @@ from prs3opt.session_config import (
     check_session,
     load_session,
     session_from_dict,
+)
+from prs3opt.session_trajectory import (
+    JoinedReference,
+    Segment,
+    SessionTrajectory,
+    segment_trajectory,
 )
 from prs3opt.units import platform_angles, to_deg
 from prs3opt.verify import Verification, verification_error, verify
@@ -119,7 +126,8 @@ _RAMP_PEAK = 1.875
 _RAMP_MIN = 0.4
 
 # ====================================================================== references
-def movement_reference(item: SessionItem, side: str, scale: float = 1.0) -> SequenceSpec:
+def movement_reference(item: SessionItem, side: str, scale: float = 1.0, *,
+                       anatomical: bool = False) -> SequenceSpec:
     """One repetition of a movement as a reference spec (SI), from and back to neutral.
 
     dorsiflexion_plantarflexion and inversion_eversion: minimum-jerk ramps neutral -> first
@@ -127,7 +135,9 @@ def movement_reference(item: SessionItem, side: str, scale: float = 1.0) -> Sequ
     peak speed is ``item.speed``. circumduction: a ramp to the ellipse's centre, ``turns``
     turns of the ellipse through the four end ranges with a half-turn fade in and out, and
     a ramp back. ``scale`` multiplies the end ranges (warm-up); the speed is kept.
+    ``anatomical``: anatomical angles (inversion, plantarflexion; either foot's signs).
     """
+    side = "right" if anatomical else side
     v = float(item.speed or 1.0)
     r = {k: scale * x for k, x in item.ranges().items()}
     parts: list[Any] = []
@@ -216,125 +226,6 @@ class RepetitionPlan:
     item: int
     scale: float
     plan: Plan
-
-
-@dataclass(frozen=True)
-class Segment:
-    """A part of the session timeline: a planned repetition or a rest at the rest pose.
-
-    Times in s: ``start`` on the session clock; ``ref_start`` on the joined reference's clock.
-    """
-
-    kind: Literal["repetition", "rest"]
-    start: float
-    duration: float
-    ref_start: float
-    ref_duration: float
-    item: int | None = None
-    repetition: int | None = None
-    scale: float = 1.0
-    plan: Plan | None = field(default=None, repr=False)
-    pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
-
-
-class _HoldTrajectory:
-    def __init__(self, pose: np.ndarray, duration: float) -> None:
-        self.pose, self.duration = pose, duration
-
-    def sample(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
-        n = np.asarray(t).size
-        z = np.zeros((n, 3))
-        return np.tile(self.pose, (n, 1)), z, z.copy(), z.copy()
-
-
-class SessionTrajectory:
-    """The whole session as one trajectory (duck-typed as the planner's trajectories).
-
-    Each plan segment is sampled exactly as its transcription integrates it, each rest as
-    the constant rest pose; ``progress`` maps session time to the joined reference's time.
-    """
-
-    def __init__(self, segments: tuple[Segment, ...]) -> None:
-        self.segments = segments
-        last = segments[-1]
-        self.duration = last.start + last.duration
-        self._starts = np.array([s.start for s in segments])
-
-    def _index(self, t: np.ndarray) -> np.ndarray:
-        t = np.clip(np.asarray(t, dtype=float).reshape(-1), 0.0, self.duration)
-        return np.clip(np.searchsorted(self._starts, t, side="right") - 1, 0,
-                       len(self.segments) - 1), t
-
-    def sample(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
-        """q, dq, ddq, dddq at t (s), each (len(t), 3)."""
-        k, t = self._index(t)
-        out = [np.zeros((t.size, 3)) for _ in range(4)]
-        for i, seg in enumerate(self.segments):
-            m = k == i
-            if not m.any():
-                continue
-            for o, v in zip(out, _segment_trajectory(seg).sample(t[m] - seg.start),
-                            strict=True):
-                o[m] = v
-        return tuple(out)
-
-    def progress(self, t: np.ndarray) -> np.ndarray:
-        """The joined reference's time reached at session time t, s."""
-        k, t = self._index(t)
-        out = np.empty(t.size)
-        for i, seg in enumerate(self.segments):
-            m = k == i
-            if not m.any():
-                continue
-            local = t[m] - seg.start
-            if seg.plan is not None:
-                local = seg.plan.solution.trajectory.progress(local)
-            out[m] = seg.ref_start + np.clip(local, 0.0, seg.ref_duration)
-        return out
-
-
-@dataclass(frozen=True, eq=False)
-class _JoinedReference(Reference):
-    """The items' references and the rests, one after the other (no junction check: every
-    part starts and ends at the common rest pose, at rest, as the session checks)."""
-
-    segments: tuple[Segment, ...]
-    duration: float = field(init=False)
-
-    def __post_init__(self) -> None:
-        last = self.segments[-1]
-        object.__setattr__(self, "duration", last.ref_start + last.ref_duration)
-
-    def _part(self, seg: Segment) -> Reference | None:
-        return seg.plan.problem.reference if seg.plan is not None else None
-
-    def expression(self, t: ca.SX) -> ca.SX:  # noqa: D102
-        out = ca.DM(self.segments[-1].pose) + 0 * t
-        for seg in reversed(self.segments):
-            ref = self._part(seg)
-            piece = (ref.expression(t - seg.ref_start) if ref is not None
-                     else ca.DM(seg.pose) + 0 * t)
-            out = ca.if_else(t < seg.ref_start + seg.ref_duration, piece, out)
-        return out
-
-    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """q_ref and its derivatives at reference times t (s), each (N, 3), per part."""
-        t = np.atleast_1d(np.asarray(t, dtype=float)).reshape(-1)
-        starts = np.array([s.ref_start for s in self.segments])
-        k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.segments) - 1)
-        out = [np.zeros((t.size, 3)) for _ in range(4)]
-        for i, seg in enumerate(self.segments):
-            m = k == i
-            if not m.any():
-                continue
-            ref = self._part(seg)
-            if ref is None:
-                out[0][m] = seg.pose
-                continue
-            local = np.clip(t[m] - seg.ref_start, 0.0, ref.duration)
-            for o, v in zip(out, ref.evaluate(local), strict=True):
-                o[m] = v
-        return tuple(out)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True, eq=False)
@@ -435,6 +326,7 @@ class SessionPlan:
                     item, self.patient.side),
                 "repetitions": len(segs), "amplitudes_percent": [100 * s.scale for s in segs],
                 "start_s": segs[0].start, "end_s": segs[-1].start + segs[-1].duration,
+                "pivot": reps[0].plan.exercise.pivot if reps else None,
                 "plans": [{
                     "amplitude_percent": 100 * r.scale, "duration": r.plan.duration,
                     "reference_duration": r.plan.problem.reference.duration,
@@ -458,6 +350,7 @@ class SessionPlan:
             "joins": self.joins(),
             "margins": {k: m.to_dict() for k, m in self.verification.margins.items()},
             "limits": self.problem.limits.model_dump(),
+            **ankle_report(self.problem, d),
             "notes": list(self.session.notes),
             "setpoints": self.setpoints.summary(),
             "safe_stop": self.safe_stop.to_dict(),
@@ -465,16 +358,11 @@ class SessionPlan:
         return rep
 
 
-def _segment_trajectory(seg: Segment) -> Any:
-    return (seg.plan.solution.trajectory if seg.plan is not None
-            else _HoldTrajectory(np.asarray(seg.pose), seg.duration))
-
-
 def _joins(segments: tuple[Segment, ...]) -> list[dict[str, float]]:
     out = []
     for a, b in zip(segments[:-1], segments[1:], strict=True):
-        qa, dqa, ddqa, _ = (x[0] for x in _segment_trajectory(a).sample(np.array([a.duration])))
-        qb, dqb, ddqb, _ = (x[0] for x in _segment_trajectory(b).sample(np.array([0.0])))
+        qa, dqa, ddqa, _ = (x[0] for x in segment_trajectory(a).sample(np.array([a.duration])))
+        qb, dqb, ddqb, _ = (x[0] for x in segment_trajectory(b).sample(np.array([0.0])))
         out.append({"time": b.start, "position_gap": float(np.abs(qa - qb).max()),
                     "velocity": float(max(np.abs(dqa).max(), np.abs(dqb).max())),
                     "acceleration": float(max(np.abs(ddqa).max(), np.abs(ddqb).max()))})
@@ -511,20 +399,25 @@ def _intervals(session: SessionConfig, duration: float, override: int | None) ->
     return int(min(200, max(30, math.ceil(5.0 * duration))))
 
 
-def _item_exercise(session: SessionConfig, k: int, item: SessionItem, side: str,
+def _item_exercise(session: SessionConfig, k: int, item: SessionItem, patient: PatientConfig,
                    robot_file: str, patient_file: str) -> tuple[PlanningExercise, int, float]:
     """The item's exercise for one repetition at 100 %, its repetitions and rest between.
 
     The item's exercise's limits and the session's may only tighten the session robot's;
-    where both give a limit, the stricter holds (and the lower speed limit).
+    where both give a limit, the stricter holds (and the lower speed limit). A movement is
+    in anatomical angles when the patient file has ``ankle.axes``; the item's or the
+    session's ``pivot`` replaces an exercise's.
     """
+    side = patient.side
+    anatomical = patient.ankle.axes is not None
     file = session.source
     where = f"items[{k}]"
     robot_cfg = load_robot_config(robot_file)
     limits_at = (file, f"{where}.exercise.limits.")
     if item.movement is not None:
-        spec = movement_reference(item, side)
-        ex = PlanningExercise(name=item.label(), reference=spec, source=file)
+        spec = movement_reference(item, side, anatomical=anatomical)
+        ex = PlanningExercise(name=item.label(), reference=spec, source=file,
+                              angles="anatomical" if anatomical else "platform")
         reps, between = item.repetitions or 1, item.rest_between_s or 0.0
     elif isinstance(item.exercise, str):
         try:
@@ -548,9 +441,10 @@ def _item_exercise(session: SessionConfig, k: int, item: SessionItem, side: str,
     limits = LimitOverrides.model_validate(combine_overrides(ex.limits.overrides(),
                                                              session.limits.overrides()))
     speeds = [s for s in (ex.speed_limit, session.speed_limit) if s is not None]
+    pivot = item.pivot or session.pivot or ex.pivot
     ex = ex.model_copy(update={
         "robot": robot_file, "patient": patient_file, "mode": item.mode or session.mode,
-        "repetitions": 1, "rest": Rest(), "limits": limits,
+        "pivot": pivot, "repetitions": 1, "rest": Rest(), "limits": limits,
         "speed_limit": min(speeds) if speeds else None,
         "verify": VerifyOptions(rate=session.rate)})
     return ex, reps, between
@@ -636,7 +530,7 @@ def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
     # the repetitions, item by item: (item, rep, scale, exercise)
     jobs: list[tuple[int, list[float], float, PlanningExercise]] = []
     for k, item in enumerate(session.items):
-        ex, reps, between = _item_exercise(session, k, item, patient.side, robot_file,
+        ex, reps, between = _item_exercise(session, k, item, patient, robot_file,
                                            patient_file)
         warm = session.warmup if item.warmup is None else item.warmup
         warm = list(warm)[: max(reps - 1, 0)]
@@ -693,14 +587,17 @@ def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
     session_ex = planned[(jobs[0][0], jobs[0][1][0])].exercise.model_copy(update={
         "limits": LimitOverrides.model_validate(session.limits.overrides()),
         "speed_limit": session.speed_limit})
-    limits, t_verify, t_smooth = session_ex.limits_for(robot.limits), 0.0, 0.0
+    limits = with_patient_limits(session_ex.limits_for(robot.limits), patient)
+    ankle = ankle_target(patient, session.pivot or "platform", patient.ankle.axes is not None)
+    t_verify = t_smooth = 0.0
     phase("joining the repetitions and the rests at rest")
     for rnd in range(SESSION_ROUNDS + 1):
         segs = _timeline(session, jobs, planned, pose)
         problem = OcpProblem(
-            robot=robot, reference=_JoinedReference(segs), mode="track", limits=limits,
+            robot=robot, reference=JoinedReference(segs), mode="track", limits=limits,
             rom=patient.angle_bounds(), load=load, stiffness=patient.ankle.stiffness,
-            damping=patient.ankle.damping, options=OcpOptions(), key=f"session|{session.name}")
+            damping=patient.ankle.damping, options=OcpOptions(), key=f"session|{session.name}",
+            ankle=ankle)
         _check_joins(segs, session)
         phase(f"verifying the whole session ({segs[-1].start + segs[-1].duration:.1f} s) at"
               f" {session.rate / 1e3:g} kHz against every limit")

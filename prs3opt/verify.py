@@ -13,6 +13,7 @@ OCP backs off from its bounds by what this check needs (:mod:`prs3opt.plan`).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -23,6 +24,7 @@ from prs3opt.limits import AngleBounds, Margin, margin_of, nominal_bounds, slide
 
 if TYPE_CHECKING:
     from prs3opt.config import Limits
+    from prs3opt.model.ankle import AnkleTarget
     from prs3opt.ocp.problem import OcpProblem
 
 __all__ = [
@@ -31,6 +33,7 @@ __all__ = [
     "Verification",
     "dense_grid",
     "sample_dense",
+    "with_ankle",
     "dense_margins",
     "verify",
     "verification_error",
@@ -61,6 +64,12 @@ class DenseTrajectory:
     condition: np.ndarray
     q_ref: np.ndarray
     progress: np.ndarray
+    #: The patient's ankle centre in G, (N, 3), m (None without a patient;
+    #: :func:`with_ankle`).
+    ankle: np.ndarray | None = None
+    #: The reference's height offset z_off at the reached progress, (N,), m: the ankle
+    #: centre belongs at its home position raised by it.
+    ankle_offset: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -104,6 +113,30 @@ def sample_dense(problem: OcpProblem, trajectory, rate: float = 1000.0) -> Dense
     cond = robot.condition_number(jac.reshape(-1, 3, 3))
     return DenseTrajectory(t, q, dq, ddq, dddq, x[:, 0], y[:, 0], gamma[:, 0], h, dh, ddh, dddh,
                            omega, force, theta, cone, root, cond, q_ref, progress)
+
+
+def with_ankle(problem: OcpProblem, d: DenseTrajectory) -> DenseTrajectory:
+    """The dense samples with the patient's ankle centre A = p + R c (NumPy, from the sampled
+    pose and parasitic motion, :func:`prs3opt.model.ankle.ankle_positions`) and the
+    reference's height offset at the reached progress; unchanged without an ankle."""
+    if problem.ankle is None:
+        return d
+    from prs3opt.model.ankle import ankle_positions
+
+    ankle = ankle_positions(d.x, d.y, d.q, d.gamma, problem.ankle.centre)
+    offset = np.asarray(problem.reference.height_offset(d.progress), dtype=float).reshape(-1)
+    return dataclasses.replace(d, ankle=ankle, ankle_offset=offset)
+
+
+def _ankle_margins(d: DenseTrajectory, bounds: dict, ankle: AnkleTarget | None
+                   ) -> list[Margin]:
+    key = "ankle_misalignment_max"
+    if ankle is None or key not in bounds or d.ankle is None or d.ankle_offset is None:
+        return []
+    from prs3opt.model.ankle import misalignment_parts
+
+    total = misalignment_parts(d.ankle, ankle.targets(d.ankle_offset))[0]
+    return [margin_of(key, total, bounds[key], d.t)]
 
 
 def _force_margins(d: DenseTrajectory, bounds: dict) -> list[Margin]:
@@ -166,8 +199,8 @@ def _rest_margins(d: DenseTrajectory) -> list[Margin]:
     return [margin_of("rest_at_ends", ends.max(axis=1), 0.0, d.t[[0, -1, 0, -1]])]
 
 
-def dense_margins(d: DenseTrajectory, limits: Limits,
-                  rom: AngleBounds | None = None) -> dict[str, Margin]:
+def dense_margins(d: DenseTrajectory, limits: Limits, rom: AngleBounds | None = None,
+                  ankle: AnkleTarget | None = None) -> dict[str, Margin]:
     """Every limit's smallest margin over dense samples, by the limit's report name.
 
     Parameters
@@ -178,10 +211,14 @@ def dense_margins(d: DenseTrajectory, limits: Limits,
         The limits in force (their nominal bounds, :func:`prs3opt.limits.nominal_bounds`).
     rom : tuple, optional
         The patient's range of motion ((alpha_lo, alpha_hi), (beta_lo, beta_hi)), rad.
+    ankle : AnkleTarget, optional
+        The patient's ankle centre: with samples that carry it (:func:`with_ankle`), the
+        misalignment |A - (c + z_off e_z)| is judged against ``ankle_misalignment_max``.
     """
     bounds = nominal_bounds(limits, rom)
     margins = (_force_margins(d, bounds) + _rate_margins(d, bounds)
-               + _workspace_margins(d, bounds) + _rom_margins(d, bounds) + _rest_margins(d))
+               + _workspace_margins(d, bounds) + _rom_margins(d, bounds)
+               + _ankle_margins(d, bounds, ankle) + _rest_margins(d))
     return {m.name: m for m in margins}
 
 
@@ -211,8 +248,8 @@ def verify(problem: OcpProblem, trajectory, rate: float = 1000.0, *,
         When a limit is passed by more than its tolerance; the message names every
         violated limit with its value, bound, time and excess.
     """
-    d = sample_dense(problem, trajectory, rate)
-    result = Verification(d, dense_margins(d, problem.limits, problem.rom))
+    d = with_ankle(problem, sample_dense(problem, trajectory, rate))
+    result = Verification(d, dense_margins(d, problem.limits, problem.rom, problem.ankle))
     if result.violations and raise_on_violation:
         raise verification_error(result.violations, rate)
     return result

@@ -38,7 +38,7 @@ ALLOWED_UPWARD: set[tuple[str, str]] = set()
 #: (file relative to the project, imported module, private name) allowed for now.
 ALLOWED_PRIVATE: set[tuple[str, str, str]] = set()
 #: Files allowed over MAX_LINES for now.
-ALLOWED_LONG: set[str] = {"prs3opt/session.py"}  # until the ankle branch splits it
+ALLOWED_LONG: set[str] = set()
 
 
 #: The layers of docs/architecture.md, lowest first: a module imports only from its own layer
@@ -46,7 +46,8 @@ ALLOWED_LONG: set[str] = {"prs3opt/session.py"}  # until the ankle branch splits
 LAYERS = (
     ("foundation", ("prs3opt.exceptions", "prs3opt.interrupts", "prs3opt.diagnostics",
                     "prs3opt.limits", "prs3opt.budgets", "prs3opt.safe_yaml",
-                    "prs3opt.config_errors", "prs3opt.expressions", "prs3opt.io",
+                    "prs3opt.config_errors", "prs3opt.config_types", "prs3opt.expressions",
+                    "prs3opt.io",
                     "prs3opt.units", "prs3opt.config", "prs3opt.reference",
                     "prs3opt.exercise", "prs3opt.session_config", "prs3opt.progress",
                     "prs3opt.report_text")),
@@ -58,7 +59,7 @@ LAYERS = (
                          "prs3opt.control_plots", "prs3opt.plotting")),
     ("report", ("prs3opt.report",)),
     ("pipeline", ("prs3opt.pipeline",)),
-    ("therapy", ("prs3opt.session", "prs3opt.programme")),
+    ("therapy", ("prs3opt.session", "prs3opt.session_trajectory", "prs3opt.programme")),
     ("writer", ("prs3opt.outputs",)),
     ("identification", ("prs3opt.identification",)),
     ("batch", ("prs3opt.batch",)),

@@ -140,7 +140,7 @@ def test_path_figure_is_fitted_to_the_working_range(plan) -> None:
 
 def test_plan_figures_thin_long_plans_for_drawing(plan) -> None:
     figs = plan_figures(plan, samples=100)
-    assert set(figs) == {"angles", "forces", "sliders", "rom_path"}
+    assert set(figs) == {"angles", "forces", "sliders", "rom_path", "ankle"}  # a patient
     line = figs["forces"].axes[0].get_lines()[0]
     assert len(line.get_xdata()) <= 101 < plan.dense.t.size
     assert line.get_xdata()[-1] == plan.dense.t[-1]  # the last sample is kept

@@ -75,6 +75,19 @@ def test_the_api_is_quiet_unless_asked(capsys) -> None:
     assert capsys.readouterr() == ("", "")
 
 
+def test_the_ankles_work_is_a_phase(tmp_path, capsys) -> None:
+    """pivot: ankle and anatomical angles map the reference before the feasibility check."""
+    path = tmp_path / "ankle.yaml"
+    path.write_text(yaml.safe_dump({**QUICK, "name": "ankle", "pivot": "ankle",
+                                    "angles": "anatomical"}))
+    assert main(["plan", str(path), "--out", str(tmp_path / "out")]) == 0
+    phases = _phases(capsys.readouterr().out, "plan ankle")
+    wanted = ["setting up ankle", "mapping the foot's anatomical angles to platform poses and"
+              " keeping the ankle centre's height (pivot: ankle)",
+              "checking that shaped planning can meet every limit"]
+    assert [p for p in phases if p in wanted] == wanted, phases
+
+
 @pytest.fixture()
 def quick_file(tmp_path: Path) -> Path:
     path = tmp_path / "quick.yaml"
@@ -89,11 +102,12 @@ def test_plan_command_reports_every_phase_on_stdout(quick_file, tmp_path, capsys
     phases = _phases(captured.out, "plan quick")
     wanted = ["setting up quick", "checking that shaped planning can meet every limit",
               "solving with IPOPT (round 1)", "verifying every limit at 1 kHz",
-              "making the setpoint stream", "drawing the figures", "writing 7 files into"]
+              "making the setpoint stream", "drawing the figures", "writing 8 files into"]
     at = [next(i for i, p in enumerate(phases) if p.startswith(w)) for w in wanted]
     assert at == sorted(at), phases  # in that order
+    assert not any("pivot" in p or "anatomical" in p for p in phases)  # no ankle work
     # the summary follows the progress
-    assert captured.out.splitlines()[-1].startswith("wrote 7 files")
+    assert captured.out.splitlines()[-1].startswith("wrote 8 files")  # ankle.png: a patient
     # --no-progress: the summary only
     assert main(["plan", str(quick_file), "--out", str(tmp_path / "out"),
                  "--no-progress"]) == 0

@@ -31,6 +31,7 @@ from prs3opt.limits import DEFAULT_BACKOFF
 
 if TYPE_CHECKING:
     from prs3opt.config import Limits
+    from prs3opt.model.ankle import AnkleTarget
     from prs3opt.model.load import Load
     from prs3opt.model.robot import Robot
     from prs3opt.reference import Reference
@@ -63,6 +64,11 @@ class OcpProblem:
         Intervals, weights, solver options.
     key : str
         A text that identifies the problem's structure (for reusing a built solver).
+    ankle : AnkleTarget, optional
+        The patient's ankle centre and the exercise's pivot (None: no patient). With it the
+        plan's ankle centre is reported, checked against ``ankle_misalignment_max`` and, in
+        ``track`` with ``pivot: ankle``, tracked in the objective
+        (:mod:`prs3opt.ocp.ankle`).
     backoff : mapping of str to float
         The relative back-off of each limit's bound in the NLP, by the limit's key
         (:func:`prs3opt.limits.backed_off`); a limit left out has
@@ -80,6 +86,7 @@ class OcpProblem:
     damping: tuple[float, float] = (0.0, 0.0)
     options: OcpOptions = field(default_factory=OcpOptions)
     key: str = ""
+    ankle: AnkleTarget | None = None
     backoff: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -93,6 +100,8 @@ class OcpProblem:
         elif given and (tuple(self.stiffness), tuple(self.damping)) != (
                 tuple(self.load.stiffness), tuple(self.load.damping)):
             raise ValueError("the ankle's stiffness and damping are given twice, differently")
+        if self.ankle is None and getattr(self.limits, "ankle_misalignment_max", None) is not None:
+            raise ValueError("ankle_misalignment_max needs the patient's ankle centre (ankle=)")
 
     def backoff_of(self, key: str) -> float:
         """The relative back-off of one limit's bound (a key of :data:`prs3opt.limits.LIMITS`)."""
@@ -123,7 +132,12 @@ def time_invariant_load(problem: OcpProblem) -> bool:
 
 def hessian_mode(problem: OcpProblem) -> str:
     """The Hessian option in force (``auto`` is ``gauss-newton``: measured 5 to 25 times
-    faster than ``exact`` on the shipped exercises; durations agree within 2e-4)."""
+    faster than ``exact`` on the shipped exercises; durations agree within 2e-4; but
+    ``exact`` in ``track`` with an ankle misalignment limit, whose rows bind over whole
+    stretches and need their curvature: without it IPOPT does not converge)."""
     h = problem.options.hessian
-    return "gauss-newton" if h == "auto" else h
+    if h != "auto":
+        return h
+    ankle = problem.ankle is not None and problem.limits.ankle_misalignment_max is not None
+    return "exact" if ankle and problem.mode == "track" else "gauss-newton"
 

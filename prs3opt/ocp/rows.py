@@ -36,7 +36,7 @@ import numpy as np
 
 from prs3opt.limits import backed_off, nominal_bounds, spec
 from prs3opt.model.cache import cache_dir, find_compiler
-from prs3opt.ocp import condition
+from prs3opt.ocp import ankle, condition
 from prs3opt.ocp.problem import hessian_mode, load_function, time_invariant_load
 from prs3opt.ocp.trajectories import flow
 
@@ -45,6 +45,7 @@ if TYPE_CHECKING:
     from prs3opt.reference import Reference
 
 __all__ = [
+    "EIGHTHS",
     "CACHE_SIZE",
     "INSIDE",
     "TABLE_STEP",
@@ -67,6 +68,9 @@ __all__ = [
     "aux_layout",
 ]
 
+#: The check points at the odd eighths of every interval (with the nodes, midpoints and
+#: quarters: eight an interval, for the ankle's misalignment, :mod:`prs3opt.ocp.ankle`).
+EIGHTHS = (0.125, 0.375, 0.625, 0.875)
 #: How many problems' evaluators (and, in :mod:`prs3opt.ocp.solve`, built NLPs) are kept.
 CACHE_SIZE = 8
 
@@ -119,6 +123,7 @@ _JOINT_BLOCKS = (
     RowBlock("link_angle_max", 3, False), RowBlock("spherical_cone", 3, False),
     RowBlock("reachability", 3, False), RowBlock("range_of_motion", 2, False),
     RowBlock("condition_max", condition.ROWS, False, aux=1),
+    RowBlock(ankle.BLOCK, 1, False),
 )
 #: The path modes keep the reference's poses (checked before the solve): motion rows only.
 _PATH_BLOCKS = _JOINT_BLOCKS[:5]
@@ -157,6 +162,9 @@ def _end_values(problem: OcpProblem) -> dict[str, np.ndarray]:
     values = dict(problem.robot.workspace_values(q))
     for col, axis in ((1, "alpha"), (2, "beta")):
         values[f"range_of_motion_{axis}_min"] = values[f"range_of_motion_{axis}_max"] = q[:, col]
+    if problem.ankle is not None:
+        values[ankle.BLOCK] = ankle.reference_misalignment(
+            problem, np.array([0.0, ref.duration]), q)[0]
     out = {}
     for key, v in values.items():
         s = spec(key)
@@ -197,6 +205,9 @@ def block_bounds(problem: OcpProblem, name: str) -> tuple[np.ndarray, np.ndarray
     if name == "condition_max":
         lo = 0.0 if "condition_max" in b else -np.inf
         return np.full(condition.ROWS, lo), np.full(condition.ROWS, np.inf)
+    if name == ankle.BLOCK:  # |A - T|^2 <= m^2, m backed off
+        m = b.get(ankle.BLOCK, np.inf) if problem.ankle is not None else np.inf
+        return np.array([-np.inf]), np.array([m**2])
     raise KeyError(name)
 
 
@@ -227,6 +238,7 @@ def pointwise_joint(problem: OcpProblem, q: Any, dq: Any, ddq: Any, dddq: Any,
         kin = robot.function("kinematics")(q)
         rows.update(stroke=kin[3], link_angle_max=kin[4], spherical_cone=kin[6],
                     reachability=kin[5], range_of_motion=q[1:3])
+        rows[ankle.BLOCK] = ankle.misalignment_rows(problem, q, t)
     return rows
 
 
@@ -354,9 +366,11 @@ def evaluators(problem: OcpProblem) -> dict[str, ca.Function]:
         return _EVALUATORS[key]
     funs = block_symbolic(problem)
     if hessian_mode(problem) != "exact" and not problem.is_path_mode:
-        compiled = _compiled(tuple(funs.values()))
+        # the ankle's rows depend on the reference (its height offset): not compiled
+        fixed = {k: f for k, f in funs.items() if k != ankle.BLOCK}
+        compiled = _compiled(tuple(fixed.values()))
         if compiled is not None:
-            funs = dict(zip(funs, compiled, strict=True))
+            funs = {**funs, **dict(zip(fixed, compiled, strict=True))}
     if problem.key:
         _EVALUATORS[key] = funs
         while len(_EVALUATORS) > CACHE_SIZE:
@@ -444,6 +458,9 @@ def grid_states(nodes: np.ndarray, jerk: np.ndarray, duration: float
             "quarters": (np.hstack([np.vstack([*flow(
                 x[:, :-1], v[:, :-1], a[:, :-1], jerk, f * h), jerk]) for f in (0.25, 0.75)]),
                 np.concatenate([(np.arange(n_int) + f) * h for f in (0.25, 0.75)])),
+            "eighths": (np.hstack([np.vstack([*flow(
+                x[:, :-1], v[:, :-1], a[:, :-1], jerk, f * h), jerk]) for f in EIGHTHS]),
+                np.concatenate([(np.arange(n_int) + f) * h for f in EIGHTHS])),
             "ends": (np.vstack([nodes[:, 1:], jerk]), tn[1:])}
 
 
@@ -453,6 +470,8 @@ def block_points(problem: OcpProblem, block: RowBlock) -> tuple[str, ...]:
     at the interval quarters: there limits bind over whole stretches of the path, and
     between check points the rows bulge past them by the square of the spacing."""
     where = ("nodes", "mid") if block.motion else ("nodes",)
+    if block.name == ankle.BLOCK:  # binds over stretches of a track plan: denser points
+        where = ("nodes", "mid", "quarters", "eighths")
     if block.motion and problem.mode == "time_optimal":
         where += ("quarters",)
     if block.name == "slider_jerk":
@@ -463,7 +482,8 @@ def block_points(problem: OcpProblem, block: RowBlock) -> tuple[str, ...]:
 def _point_count(problem: OcpProblem, block: RowBlock) -> int:
     """How many points a block is constrained at (see :func:`block_points`)."""
     n_int = problem.options.intervals
-    per = {"nodes": n_int + 1, "mid": n_int, "quarters": 2 * n_int, "ends": n_int}
+    per = {"nodes": n_int + 1, "mid": n_int, "quarters": 2 * n_int, "ends": n_int,
+           "eighths": len(EIGHTHS) * n_int}
     return sum(per[k] for k in block_points(problem, block))
 
 

@@ -3,8 +3,9 @@
 :func:`recheck_stream` re-checks every sample of a setpoint stream, independently of the
 plan it came from: the stroke (on the samples and between them with a rigorous jerk bound,
 :func:`stroke_envelope`), the slider limits, forward kinematics of every setpoint, workspace
-margins, platform speed, the actuator forces from inverse dynamics with the patient load, and
-the drive thrust. Each limit is judged as the plan's dense verification judges it: its key,
+margins, the range of motion, the patient's ankle centre (from the forward-kinematics poses),
+platform speed, the actuator forces from inverse dynamics with the patient load, and the
+drive thrust. Each limit is judged as the plan's dense verification judges it: its key,
 bound, sense and tolerance come from :mod:`prs3opt.limits` (:func:`~prs3opt.limits.margin_of`),
 so that the stream and the plan agree on what a limit is, while the quantities are computed
 independently, from the stream's own samples.
@@ -22,6 +23,7 @@ from prs3opt.limits import AngleBounds, Margin, margin_of, nominal_bounds, slide
 
 if TYPE_CHECKING:
     from prs3opt.config import Limits
+    from prs3opt.model.ankle import AnkleTrack
     from prs3opt.model.load import Load
     from prs3opt.model.robot import Robot
 
@@ -127,7 +129,8 @@ def _platform_motion(robot: Robot, q: np.ndarray, dH: np.ndarray, ddH: np.ndarra
 def recheck_stream(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
                    ddH: np.ndarray, *, load: Load | None = None, limits: Limits | None = None,
                    seed: np.ndarray | None = None, check_thrust: bool = True,
-                   angle_bounds: AngleBounds | None = None) -> StreamCheck:
+                   angle_bounds: AngleBounds | None = None,
+                   ankle: AnkleTrack | None = None) -> StreamCheck:
     """Re-check a setpoint stream against every limit, sample by sample.
 
     Parameters
@@ -149,6 +152,10 @@ def recheck_stream(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
     angle_bounds : tuple, optional
         ((alpha_lo, alpha_hi), (beta_lo, beta_hi)), rad: the patient's range of motion
         (``PatientConfig.angle_bounds()``), checked on the forward-kinematics poses.
+    ankle : AnkleTrack, optional
+        The patient's ankle centre and its target along the plan: with a limit
+        ``ankle_misalignment_max``, the ankle centre p + R c of every forward-kinematics pose
+        is checked against it.
 
     Returns
     -------
@@ -161,7 +168,8 @@ def recheck_stream(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
     velocity, acceleration and jerk (the jerk is the per-cycle difference of the
     acceleration, the mean jerk over the cycle); forward kinematics of every setpoint; the
     workspace margins (reachability, stroke, link angle, spherical cone, condition number);
-    the platform angular speed; the actuator forces; the drive thrust. The forces are the
+    the range of motion; the patient's ankle centre's misalignment (with ``ankle``); the
+    platform angular speed; the actuator forces; the drive thrust. The forces are the
     inverse dynamics at the forward-kinematics poses with dq = J^-1 dH and
     ddq = J^-1 (ddH - dJ dq), so they are exact for the stream, not for the plan.
     """
@@ -181,6 +189,13 @@ def recheck_stream(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
             key = f"range_of_motion_{axis}_{end}"
             if key in bounds:
                 margins.append(margin_of(key, q[:, col], bounds[key], t))
+    if ankle is not None and "ankle_misalignment_max" in bounds:
+        from prs3opt.model.ankle import ankle_positions, misalignment_parts
+
+        total = misalignment_parts(ankle_positions(fk.x, fk.y, q, fk.gamma, ankle.centre),
+                                   ankle.targets(t))[0]
+        margins.append(margin_of("ankle_misalignment_max", total,
+                                 bounds["ankle_misalignment_max"], t))
     dq, ddq, omega = _platform_motion(robot, q, dH, ddH)
     if "platform_speed" in bounds:
         margins.append(margin_of("platform_speed", np.linalg.norm(omega, axis=1),
