@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -223,6 +224,15 @@ def _plan_options(args: argparse.Namespace) -> tuple[object, dict]:
     return ex, opts
 
 
+def _readable(margin: float, bound: float, unit: str) -> tuple[float, float, str]:
+    """A margin and its bound in the units a person reads: degrees for angles."""
+    scale = {"rad": ("deg", 180.0 / math.pi), "rad/s": ("deg/s", 180.0 / math.pi),
+             "m": ("mm", 1e3), "m/s": ("mm/s", 1e3)}.get(unit)
+    if scale is None:
+        return margin, bound, unit
+    return margin * scale[1], bound * scale[1], scale[0]
+
+
 def _print_plan_summary(args: argparse.Namespace, rp, written: dict) -> None:
     plan = rp.plan
     rep = rp.report()
@@ -236,7 +246,8 @@ def _print_plan_summary(args: argparse.Namespace, rp, written: dict) -> None:
                     for k, m in rep["margins"].items() if m["margin"] is not None))
     if tight:
         _, key, m = tight[0]
-        print(f"tightest limit: {key}, margin {m['margin']:.4g} {m['unit']} to {m['bound']:.4g}"
+        margin, bound, unit = _readable(m["margin"], m["bound"], m["unit"])
+        print(f"tightest limit: {key}, margin {margin:.4g} {unit} to {bound:.4g} {unit}"
               f" at t = {m['time']:.3f} s")
     stop = rep["safe_stop"]
     print(f"setpoints: {rep['setpoints']['samples']} at {rep['setpoints']['rate_hz']:g} Hz;"

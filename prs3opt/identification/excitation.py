@@ -404,7 +404,7 @@ def design_excitation(robot: Robot, *, period: float, harmonics: int,
         status = sol.stats()["return_status"]
         coef = sol.value(c)
         iters = int(sol.stats()["iter_count"])
-    except RuntimeError:
+    except RuntimeError as err:
         stats = opti.stats()
         status = stats["return_status"]
         iters = int(stats.get("iter_count", 0))
@@ -412,7 +412,7 @@ def design_excitation(robot: Robot, *, period: float, harmonics: int,
         if status not in ("Maximum_Iterations_Exceeded", "Solved_To_Acceptable_Level"):
             raise InfeasiblePlan(f"excitation design: IPOPT {status} after {iters}"
                                  " iterations: no periodic motion within the limits was"
-                                 " found") from None
+                                 " found") from err
     motion = FourierMotion.from_coefficients(period, np.asarray(coef).reshape(-1, 3))
     values = info(*[ca.DM(basis[i] @ motion.coefficients()).T for i in range(3)])
     logdet = float(_log_det(n)(ca.reshape(ca.sum2(values), n, n) / samples)
