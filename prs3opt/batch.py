@@ -132,13 +132,21 @@ def discover(targets: str | Path | Sequence[str | Path]) -> list[Path]:
 
 
 def _kind(path: Path) -> str:
-    from prs3opt.config import read_yaml
+    """The job kind of a file: ``exercise``, ``session`` or ``programme``.
+
+    Raises
+    ------
+    ConfigError
+        The file cannot be read, or it is a robot or patient file (with the hint of what
+        to do with it, from :func:`prs3opt.config.expect_kind`).
+    """
+    from prs3opt.config import expect_kind, file_kind, read_yaml
 
     data = read_yaml(path)
-    if "items" in data:
-        return "session"
-    if "session" in data and ("weeks" in data or "sessions_per_week" in data):
-        return "programme"
+    kind = file_kind(data)
+    if kind in ("session", "programme"):
+        return kind
+    expect_kind(data, "exercise", str(path))
     return "exercise"
 
 
@@ -252,6 +260,11 @@ def _plan_job(job: BatchJob, diag: Any) -> tuple[dict[str, Any], dict[str, bytes
 
 
 # ====================================================================== executors
+def _workers(n: int) -> str:
+    """``1 worker``, ``2 workers``."""
+    return f"{n} worker" if n == 1 else f"{n} workers"
+
+
 @contextmanager
 def executor(workers: int | None = None, scheduler: str | None = None
              ) -> Iterator[tuple[Executor, str, int]]:
@@ -270,7 +283,7 @@ def executor(workers: int | None = None, scheduler: str | None = None
         ctx = multiprocessing.get_context("spawn")
         ex = ProcessPoolExecutor(max_workers=n, mp_context=ctx)
         try:
-            yield ex, f"local process pool ({n} workers)", n
+            yield ex, f"local process pool ({_workers(n)})", n
         except BaseException:
             _stop_workers(ex)
             raise
@@ -287,11 +300,11 @@ def executor(workers: int | None = None, scheduler: str | None = None
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    dashboard_address=None)
             client = Client(cluster)
-            what = f"Dask LocalCluster ({n} workers)"
+            what = f"Dask LocalCluster ({_workers(n)})"
         else:
             client = Client(scheduler, timeout="20s")
             n = len(client.scheduler_info().get("workers", {})) or n
-            what = f"Dask scheduler {scheduler} ({n} workers)"
+            what = f"Dask scheduler {scheduler} ({_workers(n)})"
     except OSError as exc:
         raise ConfigError(f"batch: --scheduler {scheduler}: cannot connect: {exc}") from None
     try:

@@ -337,7 +337,8 @@ def cmd_session(args: argparse.Namespace) -> int:
 
 def cmd_batch(args: argparse.Namespace) -> int:
     """Plan many exercise, session or programme files in parallel, each into its own folder,
-    with summary.csv and summary.json; exit 3 if any failed."""
+    with summary.csv and summary.json; exit 2 if every failed job failed on its
+    configuration, 3 if any plan failed (infeasible, failed verification)."""
     from prs3opt.batch import plan_batch
     from prs3opt.config import load_patient_config
     from prs3opt.exercise import Intervals
@@ -363,7 +364,8 @@ def cmd_batch(args: argparse.Namespace) -> int:
     if not result.ok:
         args.refusal = (f"batch: {len(result.failed)} of {len(result.records)} plans failed;"
                         f" see {result.out / 'summary.csv'}")
-        return 3
+        config_only = all(r["error_type"] in ("ConfigError", "OutputError") for r in result.failed)
+        return 2 if config_only else 3
     return 0
 
 

@@ -95,3 +95,17 @@ def test_discover_and_patients(folder) -> None:
 
     jobs = jobs_for(CONFIG_DIR / "programmes" / "three_weeks.yaml")
     assert len(jobs) == 9 and all(j.kind == "session" for j in jobs)
+
+
+def test_batch_of_only_invalid_files_is_a_configuration_error(folder, tmp_path, capsys) -> None:
+    from prs3opt.config import CONFIG_DIR
+
+    robot = tmp_path / "robot.yaml"
+    robot.write_text((CONFIG_DIR / "robot" / "paper.yaml").read_text())
+    code = main(["batch", str(folder / "broken.yaml"), str(robot), "--out",
+                 str(tmp_path / "o"), "--workers", "1", "--no-progress"])
+    assert code == 2
+    captured = capsys.readouterr()
+    assert "FAILED robot" in captured.out and "this is a robot file" in captured.out
+    assert "1 worker)" in captured.out
+    assert len(captured.err.splitlines()) == 1
