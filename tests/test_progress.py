@@ -157,9 +157,9 @@ def test_batch_reports_each_job_as_it_ends(quick_file, tmp_path, capsys) -> None
     code = main(["batch", str(quick_file), str(broken), "--out", str(tmp_path / "out"),
                  "--workers", "1"])
     captured = capsys.readouterr()
-    assert code == 3  # the broken file fails; the other job still runs
+    assert code == 2  # only the broken file fails, on its configuration; the other job runs
     phases = _phases(captured.out, "batch")
-    assert phases[0].startswith("2 jobs on local process pool (1 workers)")
+    assert phases[0].startswith("2 jobs on local process pool (1 worker)")
     done = [p for p in phases if p.startswith("jobs ")]
     assert len(done) == 2 and done[0].startswith("jobs 1/2 done: ")
     assert any("quick: ok in" in p for p in done) and any("broken: failed" in p for p in done)
