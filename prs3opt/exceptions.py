@@ -75,15 +75,38 @@ class InfeasiblePlan(Prs3Error):
     Attributes
     ----------
     limit : str
-        The limit that cannot be met.
+        The limit that cannot be met (a key of :data:`prs3opt.limits.LIMITS`, or
+        ``solver`` when IPOPT failed).
+    required : float
+        What the whole exercise needs of that limit, in the limit's SI unit (its peak
+        requirement over the whole reference: the largest force, the lowest slider height,
+        the platform speed the exercise needs within ``max_stretch``); NaN when unknown.
+    suggestions : list of str
+        The smallest changes that make the exercise plan, each one machine-readable phrase
+        ``NAME >= VALUE UNIT`` (``<=`` for a lower limit or an amplitude), in the units
+        users write: ``force_max >= 52.4 N``, ``stroke_min <= 99.85 mm``,
+        ``amplitude <= 87.3 %``. Every phrase is needed (one per violated limit).
     details : dict
-        Where and by how much (sample, pose, value, bound) or the solver's status and statistics.
+        Where and by how much (sample, time, pose, value, bound, excess, and every violated
+        limit under ``requirements``) or the solver's status, statistics and the limits
+        active at its last iterate.
     """
 
-    def __init__(self, message: str, *, limit: str = "", details: dict | None = None) -> None:
+    def __init__(self, message: str, *, limit: str = "", details: dict | None = None,
+                 required: float = float("nan"), suggestions: list[str] | None = None
+                 ) -> None:
         super().__init__(message)
         self.limit = limit
         self.details = dict(details or {})
+        self.required = float(required)
+        self.suggestions = list(suggestions or [])
+
+    def to_dict(self) -> dict:
+        """A JSON-ready summary: ``limit``, ``required`` (None when unknown),
+        ``suggestions`` and the message."""
+        req = self.required if self.required == self.required else None
+        return {"limit": self.limit, "required": req, "suggestions": list(self.suggestions),
+                "message": str(self)}
 
 
 class VerificationError(Prs3Error):

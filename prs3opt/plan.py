@@ -435,6 +435,7 @@ def build_problem(exercise: PlanningExercise, *, mode: str | None = None,
         load=Load.from_patient(patient),
         options=ex.ocp, key=_structure_key(ex, robot, pjson, mode),
         ankle=ankle_target(patient, ex.pivot, ex.angles == "anatomical"),
+        side=patient.side if patient is not None else "right",
     ), ex
 
 

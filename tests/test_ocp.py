@@ -79,8 +79,9 @@ def test_piecewise_cubic_matches_its_nodes() -> None:
 
 def test_force_max_below_gravity_names_the_limit_and_pose(robot) -> None:
     ex = _exercise("shaped", LINE, {"force_max": 25.0, "force_min": -250.0})
-    with pytest.raises(InfeasiblePlan, match=r"force_max: holding the pose at reference sample"
-                       r" \d+ \(t = .* s, z = .* m, alpha = .* rad, beta = .* rad\)") as err:
+    with pytest.raises(InfeasiblePlan, match=r"force_max: holding the pose at rest .* on slider"
+                       r" \d at t = .* s \(.* deg plantarflexion, .* deg inversion \(right foot\);"
+                       r" .*to plan: force_max >= \d+\.\d N$") as err:
         plan_exercise(ex, robot=robot)
     assert err.value.limit == "force_max"
     assert err.value.details["excess"] > 0 and len(err.value.details["pose"]) == 3

@@ -184,7 +184,7 @@ def test_block_joining_after_a_solve_gets_its_variables(robot, tight, c_max,
 def test_track_diagnoses_the_condition_number_at_the_ends_only(robot, c_max) -> None:
     ramp = {"type": "ramp", "duration": 1.0, "to": [0.0, 0.25, 0.25]}
     with pytest.raises(InfeasiblePlan, match="condition_max: the Jacobian's condition number"
-                       " would pass condition_max at reference sample 1000") as err:
+                       " would pass condition_max at t = 1.000 s") as err:
         plan_exercise(_exercise({"condition_max": c_max}, reference=ramp), robot=robot)
     assert err.value.limit == "condition_max"
 

@@ -1,131 +1,524 @@
-"""The pre-solve diagnosis: limits a reference cannot meet, named before the optimiser runs.
+"""The pre-solve diagnosis: what the whole exercise needs of the limits it cannot meet.
 
-:func:`check_feasibility` samples the reference and raises
-:class:`~prs3opt.exceptions.InfeasiblePlan` naming the limit, the sample, its time and pose,
-the value and by how much, where no plan could pass: an unreachable pose, a pose outside the
-patient's range of motion, or static forces beyond the force limits.
+:func:`check_feasibility` samples the whole reference and, for every limit no plan could
+meet, finds the *requirement*: the peak need over the whole reference (the largest static
+force, the lowest slider height, the farthest angle, the platform speed the exercise needs
+within ``ocp.max_stretch``), where it is (time, pose in anatomical words) and the smallest
+change that makes the exercise plan, as one machine-readable phrase (:func:`phrase`):
+``force_max >= 52.4 N``, ``stroke_min <= 99.85 mm``, ``amplitude <= 87.3 %``,
+``max_stretch >= 3.42``. It raises one :class:`~prs3opt.exceptions.InfeasiblePlan` naming
+every violated limit (``err.limit``, ``err.required``, ``err.suggestions``).
+
+A suggested value is the requirement plus :data:`SUGGESTION_MARGIN`, rounded in the safe
+direction to the digits printed. Where the limit cannot be the fix (the patient's range of
+motion, the mechanism's reach) or the fix would loosen the robot file's (hardware) limit
+(:func:`prs3opt.limits.tightens`), the suggestion changes the exercise instead: its
+amplitude about the start pose (the largest scale at which every checked pose passes,
+found by bisection) or, for speed, its duration (``max_stretch``).
+
+The checks, each over the samples the mode must keep:
+
+* workspace (every sample, every mode; ``condition_max`` at the start and end in ``track``);
+* the patient's range of motion (every sample in the path modes, the ends in ``track``);
+* the ankle's misalignment (:func:`prs3opt.ocp.ankle.check_ankle`);
+* the static forces: holding the pose at rest (every sample in the path modes, the ends in
+  ``track``);
+* ``shaped`` only: the speed limits (``platform_speed``, ``slider_velocity``) within
+  ``max_stretch``: the time the path needs at those limits alone, sum of dt max(1,
+  |omega|/omega_max, |dH/dt|/v_max) over the reference, must fit in ``max_stretch`` times
+  its duration (a lower bound: the acceleration and jerk limits may need a little more).
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from prs3opt.exceptions import InfeasiblePlan
+from prs3opt.limits import spec, tightens
 from prs3opt.ocp.ankle import check_ankle
 from prs3opt.ocp.problem import load_function
+from prs3opt.report_text import rom_direction
+from prs3opt.units import DEG
 
 if TYPE_CHECKING:
     from prs3opt.ocp.problem import OcpProblem
 
-__all__ = ["check_feasibility"]
+__all__ = ["check_feasibility", "diagnose", "infeasible", "Requirement", "phrase",
+           "pose_words", "SUGGESTION_MARGIN", "SPEED_GRID_MARGIN", "DIGITS"]
 
+#: A suggestion's margin beyond the requirement, relative to it (to the limit's scale for a
+#: requirement of 0); the value is then rounded in the safe direction to :data:`DIGITS`.
+SUGGESTION_MARGIN = 1e-3
 
-_WORKSPACE_NAMES = {
-    "reachability": ("reachability", "the link cannot reach the platform joint", "m^2"),
-    "stroke_min": ("stroke_min", "a slider would go below stroke_min", "m"),
-    "stroke_max": ("stroke_max", "a slider would go above stroke_max", "m"),
-    "link_angle_max": ("link_angle_max", "a link angle would pass link_angle_max", "rad"),
-    "spherical_cone": ("spherical_cone", "a spherical joint would pass its cone", "rad"),
-    "condition_max": ("condition_max", "the Jacobian's condition number would pass"
-                      " condition_max", ""),
+#: The speed check's allowance for the NLP's grid, relative, divided by ``ocp.intervals``: a
+#: spline of N intervals needs about 1/N more than the continuous requirement (the smallest
+#: platform speed that planned a ramp-hold-ramp measured 8 %, 2 % and 1 % above it at N =
+#: 30, 100, 200), so a speed or ``max_stretch`` suggestion adds 3/N.
+SPEED_GRID_MARGIN = 3.0
+
+#: SI unit -> (factor, the unit users write, decimals printed in a suggestion).
+DIGITS: dict[str, tuple[float, str, int]] = {
+    "N": (1.0, "N", 1), "m": (1e3, "mm", 2), "m/s": (1e3, "mm/s", 1),
+    "rad": (1 / DEG, "deg", 2), "rad/s": (1 / DEG, "deg/s", 2), "": (1.0, "", 2),
+    "%": (100.0, "%", 1),
+}
+
+#: Bisection steps of an amplitude (a scale in [0, 1]: to 2^-16 of it, below the printed 0.1 %).
+_BISECTIONS = 16
+
+#: The limits the speed check (``shaped``) names.
+_SPEEDS = ("platform_speed", "slider_velocity")
+
+_WORDS = {
+    "reachability": "the links cannot reach the platform joints",
+    "stroke_min": "a slider would go below stroke_min",
+    "stroke_max": "a slider would go above stroke_max",
+    "link_angle_max": "a link angle would pass link_angle_max",
+    "spherical_cone": "a spherical joint would pass its cone",
+    "condition_max": "the Jacobian's condition number would pass condition_max",
 }
 
 
-def _pose(q: np.ndarray) -> str:
-    return f"z = {q[0]:.4g} m, alpha = {q[1]:.4g} rad, beta = {q[2]:.4g} rad"
+@dataclass(frozen=True)
+class Requirement:
+    """What the whole exercise needs of one limit it cannot meet.
+
+    Attributes
+    ----------
+    limit : str
+        The limit's key (:data:`prs3opt.limits.LIMITS`).
+    required : float
+        The peak need over the checked samples, in the limit's SI unit (a magnitude for a
+        symmetric limit; for ``reachability`` the most negative root argument).
+    bound : float
+        The bound in force there (SI).
+    time : float
+        Reference time of the peak, s.
+    sample : int
+        Its sample index.
+    pose : tuple of float
+        The pose there (z m, alpha rad, beta rad).
+    count : int
+        Samples beyond the bound.
+    what : str
+        The violation in words.
+    slider : int or None
+        The slider (1, 2, 3) of the peak, for a per-slider quantity.
+    suggestion : str
+        The phrase that fixes this limit alone ("" when only the exercise can change).
+    amplitude : float or None
+        The largest scale of the reference about its start pose at which this limit is met
+        (None: none, or not computed; 1: no need).
+    extra : dict
+        Further suggestions or data (``max_stretch``, per-slider needs).
+    """
+
+    limit: str
+    required: float
+    bound: float
+    time: float
+    sample: int
+    pose: tuple[float, float, float]
+    count: int
+    what: str
+    slider: int | None = None
+    suggestion: str = ""
+    amplitude: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict (``details["requirements"]``)."""
+        return {"limit": self.limit, "required": self.required, "bound": self.bound,
+                "time": self.time, "sample": self.sample, "pose": list(self.pose),
+                "count": self.count, "slider": self.slider, "suggestion": self.suggestion,
+                "amplitude": self.amplitude, **self.extra}
 
 
-def _raise_at(limit: str, what: str, t: np.ndarray, q: np.ndarray, i: int, value: float,
-              bound: float, excess: float, unit: str) -> None:
-    raise InfeasiblePlan(
-        f"{limit}: {what} at reference sample {i} (t = {t[i]:.4g} s, {_pose(q[i])}):"
-        f" {value:.6g} against the limit {bound:.6g}, by {excess:.4g} {unit}".rstrip(),
-        limit=limit,
-        details={"sample": i, "time": float(t[i]), "pose": q[i].tolist(), "value": value,
-                 "bound": bound, "excess": excess},
-    )
+# ====================================================================== words
+def phrase(name: str, op: str, value: float, unit: str) -> str:
+    """One machine-readable suggestion, ``NAME OP VALUE UNIT``, in the unit users write,
+    rounded in the safe direction to :data:`DIGITS`' decimals (up for ``>=``, down for
+    ``<=``).
+
+    Parameters
+    ----------
+    name : str
+        The limit's key or the exercise's key (``amplitude``, ``max_stretch``).
+    op : {">=", "<="}
+        The sense of the change.
+    value : float
+        The value in SI (``unit``), or a fraction for ``%``.
+    unit : str
+        The SI unit of ``value`` (a key of :data:`DIGITS`).
+
+    Examples
+    --------
+    >>> from prs3opt.ocp.feasibility import phrase
+    >>> phrase("force_max", ">=", 52.31, "N"), phrase("stroke_min", "<=", 0.099856, "m")
+    ('force_max >= 52.4 N', 'stroke_min <= 99.85 mm')
+    """
+    factor, shown, digits = DIGITS[unit]
+    scale = 10.0 ** digits
+    v = factor * value * scale
+    v = math.ceil(v - 1e-9) if op == ">=" else math.floor(v + 1e-9)
+    text = f"{v / scale:.{digits}f}"
+    return f"{name} {op} {text} {shown}".rstrip()
 
 
+def _with_margin(key: str, value: float, up: bool) -> float:
+    step = SUGGESTION_MARGIN * (abs(value) or spec(key).scale)
+    return value + step if up else value - step
+
+
+def pose_words(q: Any, side: str = "right") -> str:
+    """A platform pose in a clinician's words: the angles in degrees as dorsiflexion or
+    plantarflexion and inversion or eversion of a ``right`` or ``left`` foot, and the height
+    in mm where it is not zero.
+
+    Examples
+    --------
+    >>> from prs3opt.ocp.feasibility import pose_words
+    >>> pose_words([0.0, 0.1, -0.2], "left")
+    '11.46 deg dorsiflexion, 5.73 deg eversion (left foot)'
+    """
+    z, alpha, beta = (float(v) for v in q)
+    a = alpha if side == "right" else -alpha
+    words = [f"{abs(beta) / DEG:.2f} deg {'plantarflexion' if beta > 0 else 'dorsiflexion'}"
+             if abs(beta) > 1e-9 else "", f"{abs(a) / DEG:.2f} deg"
+             f" {'inversion' if a > 0 else 'eversion'}" if abs(a) > 1e-9 else ""]
+    words = [w for w in words if w] or ["neutral"]
+    if abs(z) > 1e-9:
+        words.append(f"height {1e3 * z:+.1f} mm")
+    return f"{', '.join(words)} ({side} foot)"
+
+
+def _value(key: str, v: float) -> str:
+    """A value of a limit in the unit users write, one digit more than a suggestion."""
+    factor, shown, digits = DIGITS[spec(key).unit]
+    return f"{factor * v:.{digits + 1}f} {shown}".rstrip()
+
+
+# ====================================================================== the checks
 def check_feasibility(problem: OcpProblem, rate: float = 1000.0) -> None:
-    """Diagnose infeasibility before the optimiser runs.
-
-    Along the reference, sampled at ``rate`` Hz: every pose must be reachable within the
-    workspace limits (in ``track`` the condition number at the start and end poses only:
-    between them the plan may deviate, and the NLP bounds it); for ``time_optimal`` and
-    ``shaped`` (the path is kept) every pose must lie in the patient's range of motion,
-    and for ``track`` the start and end poses must; and the static forces (gravity, the
-    patient load and the ankle's stiffness, at rest) must lie within the force limits: at
-    every pose for the path modes, because a plan that keeps the path must be able to stop
-    and hold anywhere on it, and at the start and end poses for ``track`` (where the plan
-    rests; between them it may deviate).
+    """Diagnose infeasibility before the optimiser runs (see the module's docstring).
 
     Raises
     ------
     InfeasiblePlan
-        Naming the limit, the sample, its time and pose, the value and by how much.
+        Naming every limit the exercise cannot meet: ``limit`` the first (workspace, range
+        of motion, ankle, static forces, speed, in that order), ``required`` its peak need
+        (SI), ``suggestions`` the phrases that together make it plan, ``details`` where
+        (sample, time, pose, value, bound, excess) and every requirement.
     """
+    found = diagnose(problem, rate)
+    if found:
+        raise infeasible(found, problem.side)
+
+
+def diagnose(problem: OcpProblem, rate: float = 1000.0) -> list[Requirement]:
+    """Every limit the reference cannot meet, with its requirement and suggestion (empty:
+    none found before solving)."""
     ref = problem.reference
     n = max(int(np.ceil(ref.duration * rate)) + 1, 2)
     t = np.linspace(0.0, ref.duration, n)
-    q = ref.evaluate(t)[0]
-    _check_workspace(problem, t, q)
-    _check_rom(problem, t, q)
-    check_ankle(problem, t, q)
-    ends = slice(None) if problem.is_path_mode else [0, -1]
-    _check_static_forces(problem, t[ends], q[ends])
+    q, dq, ddq, _ = ref.evaluate(t)
+    ends = np.arange(n) if problem.is_path_mode else np.array([0, n - 1])
+    found = _workspace(problem, t, q)
+    found += _rom(problem, t, q, ends)
+    found += _ankle(problem, t, q)
+    found += _static_forces(problem, t, q, ends)
+    if problem.mode == "shaped":
+        found += _speed(problem, t, q, dq, ddq)
+    return found
 
 
-def _check_workspace(problem: OcpProblem, t: np.ndarray, q: np.ndarray) -> None:
-    margins = problem.robot.workspace_margins(q, problem.limits)
-    if not problem.is_path_mode and "condition_max" in margins:
-        ends = np.full(q.shape[0], np.inf)
-        ends[[0, -1]] = margins["condition_max"][[0, -1]]
-        margins["condition_max"] = ends
-    for key, m in margins.items():
-        bad = np.flatnonzero(~(m >= 0))
-        if bad.size:
-            i = int(bad[0])
-            limit, what, unit = _WORKSPACE_NAMES[key]
-            bound = 0.0 if key == "reachability" else float(getattr(problem.limits, key))
-            value = bound - float(m[i]) if key != "reachability" else float(m[i])
-            if key == "stroke_min":
-                value = bound + float(m[i])
-            _raise_at(limit, what, t, q, i, value, bound, -float(m[i]), unit)
+def infeasible(found: list[Requirement], side: str = "right") -> InfeasiblePlan:
+    """The error naming every requirement in ``found`` (the first is ``err.limit``)."""
+    first = found[0]
+    suggestions = [r.suggestion for r in found if r.suggestion]
+    scales = [r.amplitude for r in found if not r.suggestion and r.limit not in _SPEEDS]
+    amplitude = None
+    if scales:
+        amplitude = min((s for s in scales if s is not None), default=None)
+        if amplitude is not None and amplitude > 0:
+            suggestions.append(phrase("amplitude", "<=", amplitude * (1 - SUGGESTION_MARGIN),
+                                      "%"))
+    texts = [_describe(r, side) for r in found]
+    if scales and (amplitude is None or amplitude <= 0):
+        texts.append("no amplitude of this exercise fits: it fails at its start pose")
+    fix = f"; to plan: {', '.join(suggestions)}" if suggestions else ""
+    return InfeasiblePlan(
+        "; ".join(texts) + fix, limit=first.limit, required=first.required,
+        suggestions=suggestions,
+        details={"sample": first.sample, "time": first.time, "pose": list(first.pose),
+                 "slider": first.slider, "value": first.required, "bound": first.bound,
+                 "excess": _excess(first), "required": first.required, **first.extra,
+                 "amplitude": amplitude, "side": side,
+                 "requirements": [r.to_dict() for r in found]})
 
 
-def _check_rom(problem: OcpProblem, t: np.ndarray, q: np.ndarray) -> None:
+def _excess(r: Requirement) -> float:
+    s = spec(r.limit)
+    return float(r.required - r.bound if s.upper else r.bound - r.required)
+
+
+def _describe(r: Requirement, side: str) -> str:
+    slider = f" on slider {r.slider}" if r.slider else ""
+    where = (f"at t = {r.time:.3f} s ({pose_words(r.pose, side)}; {r.count} samples"
+             " beyond the limit)")
+    if r.limit.startswith("range_of_motion_"):
+        direction = rom_direction(r.limit, side)
+        return (f"{r.limit}: the exercise reaches {abs(r.required) / DEG:.2f} deg of"
+                f" {direction} {where}, beyond the patient's working limit of"
+                f" {abs(r.bound) / DEG:.2f} deg in {direction} (the patient's range is the"
+                " limit: the exercise must change)")
+    if r.limit == "reachability":
+        return f"reachability: {r.what} {where} (the mechanism's reach: the exercise must change)"
+    if r.limit in _SPEEDS:
+        alt = r.extra["alternatives"]
+        more = f" (or: {', '.join(alt)})" if alt else ""
+        hardware = "" if r.suggestion.startswith(r.limit) else (
+            ", beyond the robot file's limit: the exercise must be slower or longer")
+        return (f"{r.limit}: {r.what} {where}; slowed to the limit in force,"
+                f" {_value(r.limit, r.bound)}, it needs {r.extra['stretch_needed']:.3f} times"
+                f" its duration, beyond max_stretch = {r.extra['max_stretch']:g}; within"
+                f" max_stretch it needs {r.limit} >= {_value(r.limit, r.required)}{hardware}"
+                f"{more}")
+    hardware = "" if r.suggestion else " (beyond the robot file's limit: the exercise must change)"
+    return (f"{r.limit}: {r.what}{slider} {where}: the exercise needs"
+            f" {r.limit} {'>=' if spec(r.limit).upper else '<='} {_value(r.limit, r.required)},"
+            f" the limit in force is {_value(r.limit, r.bound)}{hardware}")
+
+
+def _amplitude(ok: Callable[[np.ndarray], bool], q: np.ndarray) -> float | None:
+    """The largest scale s in [0, 1] at which ``ok(q0 + s (q - q0))`` holds (q0 the start
+    pose), by bisection; None when it fails at the start pose itself."""
+    q0 = q[:1]
+    if not ok(q0):
+        return None
+    lo, hi = 0.0, 1.0
+    for _ in range(_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(q0 + mid * (q - q0)) else (lo, mid)
+    return lo
+
+
+def _limit_fix(problem: OcpProblem, key: str, required: float) -> str:
+    """The phrase raising (or lowering) a limit to ``required`` plus the margin, or "" when
+    that would loosen the robot file's limit."""
+    s = spec(key)
+    value = _with_margin(key, required, s.upper)
+    hardware = getattr(problem.robot.limits, key, None)
+    if not tightens(key, value, hardware):
+        return ""
+    return phrase(key, ">=" if s.upper else "<=", value, s.unit)
+
+
+def _requirement(problem: OcpProblem, key: str, what: str, values: np.ndarray,
+                 bound: np.ndarray, t: np.ndarray, q: np.ndarray, idx: np.ndarray,
+                 ok: Callable[[np.ndarray], bool], *, fixable: bool = True,
+                 slider: bool = False) -> Requirement | None:
+    """The requirement of one limit from its values (M,) or (M, 3) at the samples ``idx``
+    of ``t`` and ``q``."""
+    s = spec(key)
+    v = np.abs(values) if s.symmetric else values
+    b = np.broadcast_to(np.asarray(bound, dtype=float), v.shape)
+    with np.errstate(invalid="ignore"):
+        m = np.where(np.isnan(v), -np.inf, s.margin(v, b))
+    if (m >= 0).all():
+        return None
+    finite = np.where(np.isnan(v), -np.inf if s.upper else np.inf, v)
+    at = np.unravel_index(int(np.argmax(finite) if s.upper else np.argmin(finite)), v.shape)
+    i = int(idx[at[0]])
+    need = float(finite[at])
+    fix = _limit_fix(problem, key, need) if fixable and np.isfinite(need) else ""
+    return Requirement(
+        key, need, float(b[at]), float(t[i]), i, tuple(float(x) for x in q[i]),
+        int((m < 0).reshape(m.shape[0], -1).any(axis=1).sum()), what,
+        slider=int(at[1]) + 1 if slider and v.ndim == 2 else None, suggestion=fix,
+        amplitude=None if fix else _amplitude(ok, q[idx]))
+
+
+def _workspace(problem: OcpProblem, t: np.ndarray, q: np.ndarray) -> list[Requirement]:
+    robot, limits = problem.robot, problem.limits
+    values = robot.workspace_values(q)
+    out = []
+    for key, v in values.items():
+        bound = 0.0 if key == "reachability" else getattr(limits, key, None)
+        if bound is None:
+            continue
+        idx = np.arange(t.size)
+        if key == "condition_max" and not problem.is_path_mode:
+            idx = np.array([0, t.size - 1])
+            v = v[idx]
+
+        def ok(qs: np.ndarray, key: str = key, bound: float = float(bound)) -> bool:
+            w = robot.workspace_values(qs)[key]
+            with np.errstate(invalid="ignore"):
+                m = spec(key).margin(np.abs(w) if spec(key).symmetric else w, bound)
+            return bool((m >= 0).all())
+
+        r = _requirement(problem, key, _WORDS[key], v, np.asarray(bound, dtype=float), t, q,
+                         idx, ok, fixable=key != "reachability")
+        if r is not None:
+            out.append(r)
+    return out
+
+
+def _rom(problem: OcpProblem, t: np.ndarray, q: np.ndarray,
+         idx: np.ndarray) -> list[Requirement]:
     if problem.rom is None:
-        return
-    idx = np.arange(q.shape[0]) if problem.is_path_mode else np.array([0, q.shape[0] - 1])
-    for col, name, (lo, hi) in ((1, "alpha", problem.rom[0]), (2, "beta", problem.rom[1])):
-        v = q[idx, col]
-        for bound, excess in ((lo, lo - v), (hi, v - hi)):
-            bad = np.flatnonzero(excess > 1e-9)
-            if bad.size:
-                i = int(idx[bad[0]])
-                where = "the path leaves" if problem.is_path_mode else "the reference ends outside"
-                _raise_at("range_of_motion", f"{where} the patient's range of motion ({name})",
-                          t, q, i, float(q[i, col]), float(bound), float(excess[bad[0]]), "rad")
+        return []
+    out = []
+    for col, axis, (lo, hi) in ((1, "alpha", problem.rom[0]), (2, "beta", problem.rom[1])):
+        for end, bound in (("min", lo), ("max", hi)):
+            key = f"range_of_motion_{axis}_{end}"
+
+            def ok(qs: np.ndarray, key: str = key, col: int = col,
+                   bound: float = float(bound)) -> bool:
+                return bool((spec(key).margin(qs[:, col], bound) >= -1e-12).all())
+
+            r = _requirement(problem, key, "", q[idx, col], np.asarray(bound), t, q, idx, ok,
+                             fixable=False)
+            if r is not None:
+                out.append(r)
+    return out
 
 
-def _check_static_forces(problem: OcpProblem, t: np.ndarray, q: np.ndarray) -> None:
-    lo, hi = (np.asarray(b) for b in problem.limits.force_bounds())
-    zeros = np.zeros_like(q)
-    lv = np.asarray(load_function(problem).map(q.shape[0])(t[None, :], q.T, zeros.T)).T
-    force = problem.robot.evaluate("inverse_dynamics", q, zeros, zeros, lv)[0]
-    for name, excess, bound in (("force_max", force - hi, hi), ("force_min", lo - force, lo)):
-        bad = np.argwhere(excess > 0)
-        if bad.size:
-            i, j = (int(v) for v in bad[0])
-            raise InfeasiblePlan(
-                f"{name}: holding the pose at reference sample {i} (t = {t[i]:.4g} s,"
-                f" {_pose(q[i])}) needs {force[i, j]:.5g} N on slider {j + 1} against gravity"
-                f" and the patient load alone, beyond {name} = {bound[j]:.5g} N by"
-                f" {excess[i, j]:.4g} N",
-                limit=name,
-                details={"sample": i, "time": float(t[i]), "pose": q[i].tolist(), "slider": j + 1,
-                         "value": float(force[i, j]), "bound": float(bound[j]),
-                         "excess": float(excess[i, j])},
-            )
+def _ankle(problem: OcpProblem, t: np.ndarray, q: np.ndarray) -> list[Requirement]:
+    try:
+        check_ankle(problem, t, q)
+    except InfeasiblePlan as exc:
+        d = exc.details
+        key = "ankle_misalignment_max"
+        return [Requirement(key, float(d["required"]), float(d["bound"]), float(d["time"]),
+                            int(d["sample"]), tuple(d["pose"]), 1, str(exc).split(": ", 1)[1],
+                            suggestion=phrase(key, ">=", _with_margin(key, d["required"], True),
+                                              "m"),
+                            extra={"required_pivot_ankle": d["required_pivot_ankle"]})]
+    return []
+
+
+def _static_forces(problem: OcpProblem, t: np.ndarray, q: np.ndarray,
+                   idx: np.ndarray) -> list[Requirement]:
+    lo, hi = (np.asarray(b, dtype=float) for b in problem.limits.force_bounds())
+    hw_lo, hw_hi = (np.asarray(b, dtype=float) for b in problem.robot.limits.force_bounds())
+    load = load_function(problem)
+
+    def forces(tt: np.ndarray, qs: np.ndarray) -> np.ndarray:
+        zeros = np.zeros_like(qs)
+        lv = np.asarray(load.map(qs.shape[0])(tt[None, :], qs.T, zeros.T)).T
+        return problem.robot.evaluate("inverse_dynamics", qs, zeros, zeros, lv)[0]
+
+    force = forces(t[idx], q[idx])
+    out = []
+    for key, bound, hw in (("force_max", hi, hw_hi), ("force_min", lo, hw_lo)):
+        s = spec(key)
+        what = (f"holding the pose at rest (gravity, the patient's load and the ankle's"
+                f" stiffness) needs a {'pushing' if s.upper else 'pulling'} force")
+
+        def ok(qs: np.ndarray, key: str = key, bound: np.ndarray = bound) -> bool:
+            tt = np.zeros(qs.shape[0]) if qs.shape[0] == 1 else np.linspace(
+                t[idx[0]], t[idx[-1]], qs.shape[0])
+            return bool((spec(key).margin(forces(tt, qs), bound) >= 0).all())
+
+        r = _requirement(problem, key, what, force, bound, t, q, idx, ok, fixable=False,
+                         slider=True)
+        if r is None:
+            continue
+        # per slider: the need where it passes the bound, else the bound as it is
+        peak = force.max(axis=0) if s.upper else force.min(axis=0)
+        beyond = s.margin(peak, bound) < 0
+        new = np.where(beyond, [_with_margin(key, float(p), s.upper) for p in peak], bound)
+        fix = ""
+        if tightens(key, tuple(new), tuple(hw)):
+            op = ">=" if s.upper else "<="
+            if np.allclose(bound, bound[0]):
+                fix = phrase(key, op, float(new.max() if s.upper else new.min()), "N")
+            else:  # per slider: one value each
+                each = (phrase("f", op, float(v), "N").split()[2] for v in new)
+                fix = f"{key} {op} [{', '.join(each)}] N"
+        out.append(Requirement(r.limit, r.required, r.bound, r.time, r.sample, r.pose, r.count,
+                               r.what, slider=r.slider, suggestion=fix,
+                               amplitude=None if fix else _amplitude(ok, q[idx]),
+                               extra={"required_per_slider": peak.tolist()}))
+    return out
+
+
+def _speed(problem: OcpProblem, t: np.ndarray, q: np.ndarray, dq: np.ndarray,
+           ddq: np.ndarray) -> list[Requirement]:
+    """shaped: the time the speed limits alone need must fit in max_stretch T_ref."""
+    limits = problem.limits
+    bounds = {"platform_speed": limits.platform_speed, "slider_velocity": limits.slider_velocity}
+    if all(b is None for b in bounds.values()):
+        return []
+    motion = problem.robot.slider_motion(q, dq, ddq)
+    values = {"platform_speed": np.linalg.norm(motion.omega, axis=1),
+              "slider_velocity": np.abs(motion.dH).max(axis=1)}
+    dt = np.diff(t)
+    duration = float(t[-1] - t[0])
+    stretch = float(problem.options.max_stretch)
+    span = stretch * duration
+
+    progress = float(problem.options.max_progress)
+
+    def needed(b: dict[str, float | None], stretch: float = stretch) -> float:
+        # sigma advances at most max_progress T_ref / N per interval of D / N: at most
+        # max_progress / stretch on average at the longest duration D = stretch T_ref
+        r = np.full_like(t, max(1.0, stretch / progress))
+        for key, bound in b.items():
+            if bound is not None:
+                r = np.maximum(r, values[key] / bound)
+        return float(np.sum(0.5 * (r[1:] + r[:-1]) * dt))
+
+    total = needed(bounds)
+    if total <= span * (1 + 1e-9):
+        return []
+    ratios = {k: values[k] / b for k, b in bounds.items() if b is not None}
+    order = sorted((k for k in ratios if ratios[k].max() > 1), key=lambda k: -ratios[k].max())
+    stretch_needed = _smallest(lambda x: needed(bounds, x) / x, duration, 1.0, 100.0)
+    stretch_needed = 100.0 if stretch_needed is None else stretch_needed
+    grid = SPEED_GRID_MARGIN / problem.options.intervals
+    stretch_fix = (phrase("max_stretch", ">=", stretch_needed * (1 + grid), "")
+                   if stretch_needed * (1 + grid) <= 100 else "")
+    fixes, needs = [], {}
+    for key in order:
+        def at(x: float, key: str = key) -> float:
+            return needed({**bounds, key: x})
+
+        need = _smallest(at, span, float(bounds[key]), float(values[key].max()))
+        needs[key] = need
+        fix = _limit_fix(problem, key, need * (1 + grid)) if need is not None else ""
+        if fix:
+            fixes.append(fix)
+    key = order[0]
+    i = int(np.argmax(ratios[key]))
+    need = needs[key]
+    fix = _limit_fix(problem, key, need * (1 + grid)) if need is not None else ""
+    alternatives = [f for f in fixes if f != fix] + ([stretch_fix] if stretch_fix else [])
+    return [Requirement(
+        key, float(need) if need is not None else float(values[key].max()),
+        float(bounds[key]), float(t[i]), i, tuple(float(x) for x in q[i]),
+        int((ratios[key] > 1).sum()),
+        f"the path moves at up to {_value(key, float(values[key].max()))}",
+        suggestion=fix or (alternatives.pop(0) if alternatives else ""),
+        extra={"max_stretch": stretch, "stretch_needed": stretch_needed,
+               "alternatives": alternatives})]
+
+
+def _smallest(at: Callable[[float], float], span: float, bound: float,
+              peak: float) -> float | None:
+    """The smallest x in [bound, peak] with ``at(x) <= span`` (``at`` falling in x), by
+    bisection on a log scale; None when even x = peak does not fit."""
+    if at(peak) > span * (1 + 1e-12):
+        return None
+    lo, hi = math.log(bound), math.log(peak)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if at(math.exp(mid)) <= span else (mid, hi)
+    return math.exp(hi)

@@ -74,6 +74,8 @@ class OcpProblem:
         (:func:`prs3opt.limits.backed_off`); a limit left out has
         :data:`~prs3opt.limits.DEFAULT_BACKOFF`. The bounds are parameters of the NLP, so a
         changed back-off reuses the built solver (the key leaves it out).
+    side : {"right", "left"}
+        The patient's foot (the anatomical words of the diagnoses; default right).
     """
 
     robot: Robot
@@ -88,6 +90,7 @@ class OcpProblem:
     key: str = ""
     ankle: AnkleTarget | None = None
     backoff: Mapping[str, float] = field(default_factory=dict)
+    side: str = "right"
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
