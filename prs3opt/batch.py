@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from prs3opt.exceptions import ConfigError, Prs3Error
+from prs3opt.exceptions import ConfigError, InfeasiblePlan, Prs3Error
 from prs3opt.interrupts import checkpoint
 from prs3opt.progress import phase, scope, steps
 
@@ -216,6 +216,8 @@ def run_job(job: BatchJob) -> dict[str, Any]:
     except Prs3Error as exc:
         files = {}
         rec.update(error_type=type(exc).__name__, message=str(exc))
+        if isinstance(exc, InfeasiblePlan):  # the limit, its requirement, what would plan
+            rec["diagnosis"] = {k: v for k, v in exc.to_dict().items() if k != "message"}
     except Exception as exc:  # noqa: BLE001 - a batch reports every failure and goes on
         files = {}
         tb = traceback.format_exception_only(type(exc), exc)

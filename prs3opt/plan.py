@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from prs3opt.config import load_patient_config, validate_model
-from prs3opt.exceptions import ConfigError
+from prs3opt.exceptions import ConfigError, InfeasiblePlan
 from prs3opt.exercise import (
     MODES,
     LimitOverrides,
@@ -48,7 +48,7 @@ from prs3opt.verify import Verification, verification_error, verify
 __all__ = ["Plan", "Backoff", "BACKOFF_ROUNDS", "BACKOFF_SAFETY", "CSV_COLUMNS", "CSV_UNITS",
            "ANKLE_COLUMNS", "dense_columns", "dense_table", "dense_csv", "dense_dataframe",
            "backoff_limits", "raised_backoff", "plan_exercise", "solve_within_limits",
-           "build_problem", "exercise_reference"]
+           "build_problem", "exercise_reference", "in_exercise_terms"]
 
 #: Most solves of one plan: the first, and the re-solves with a raised back-off.
 BACKOFF_ROUNDS = 4
@@ -521,11 +521,30 @@ def plan_exercise(source: str | Path | PlanningExercise, *, mode: str | None = N
         rate = validate_model(VerifyOptions, {"rate": rate}, file="rate argument").rate
     rate = rate or ex.verify.rate
     phase(f"checking that {problem.mode} planning can meet every limit")
-    check_feasibility(problem, rate=rate)
+    try:
+        check_feasibility(problem, rate=rate)
+    except InfeasiblePlan as exc:
+        raise in_exercise_terms(exc, ex, problem) from None
     if backoff is None and warm_start is not None:
         backoff = warm_start.backoff.relative
     previous = warm_start.solution if warm_start is not None else None
     return solve_within_limits(ex, problem, rate, previous, backoff)
+
+
+def in_exercise_terms(exc: InfeasiblePlan, ex: PlanningExercise,
+                      problem: OcpProblem) -> InfeasiblePlan:
+    """The diagnosis in the exercise file's keys: a platform speed suggestion names
+    ``speed_limit`` where the exercise's ``speed_limit`` is the bound in force."""
+    speed = problem.limits.platform_speed
+    if ex.speed_limit is None or speed is None or ex.speed_limit > speed:
+        return exc
+
+    def rename(text: str) -> str:
+        return text.replace("platform_speed >= ", "speed_limit >= ")
+
+    return InfeasiblePlan(rename(str(exc)), limit=exc.limit, required=exc.required,
+                          suggestions=[rename(x) for x in exc.suggestions],
+                          details=exc.details)
 
 
 def _totals(solves: list[OcpSolution]) -> OcpSolution:

@@ -56,7 +56,7 @@ from prs3opt.config import (
     validate_model,
 )
 from prs3opt.config_errors import validate_value
-from prs3opt.exceptions import ConfigError, VerificationError
+from prs3opt.exceptions import ConfigError, InfeasiblePlan, VerificationError
 from prs3opt.exercise import (
     CircumductionSpec,
     ExpressionSpec,
@@ -80,6 +80,7 @@ from prs3opt.model.ankle import ankle_report, ankle_target
 from prs3opt.model.load import Load
 from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, time_invariant_load
+from prs3opt.ocp.feasibility import SUGGESTION_MARGIN, phrase
 from prs3opt.pipeline import stream_for
 from prs3opt.plan import Plan, dense_dataframe, plan_exercise, raised_backoff, solve_within_limits
 from prs3opt.progress import phase, scope, steps
@@ -113,6 +114,7 @@ __all__ = [
     "check_session",
     "movement_reference",
     "scale_reference",
+    "item_infeasible",
     "plan_session",
 ]
 
@@ -450,6 +452,49 @@ def _item_exercise(session: SessionConfig, k: int, item: SessionItem, patient: P
     return ex, reps, between
 
 
+def item_infeasible(session: SessionConfig, k: int, scales: list[float], scale: float,
+                    exc: InfeasiblePlan) -> InfeasiblePlan:
+    """An item's diagnosis in the session's words: the item, its repetitions at this
+    amplitude, and an amplitude suggestion as the movement's end ranges in degrees
+    (``items[0].plantarflexion <= 12.8 deg``) or as percent of the item's amplitude.
+
+    Parameters
+    ----------
+    session : SessionConfig
+        The session.
+    k : int
+        The item's index.
+    scales : list of float
+        The amplitude of each of the item's repetitions (warm-ups first).
+    scale : float
+        The amplitude of the repetition that failed.
+    exc : InfeasiblePlan
+        Its diagnosis (of the repetition's reference, scaled by ``scale``).
+    """
+    item = session.items[k]
+    reps = [i + 1 for i, x in enumerate(scales) if x == scale]
+    which = (f"repetition {reps[0]}" if len(reps) == 1 else
+             f"repetitions {', '.join(map(str, reps[:-1]))} and {reps[-1]}")
+    amplitude = exc.details.get("amplitude")
+    suggestions = [x for x in exc.suggestions if not x.startswith("amplitude ")]
+    if amplitude is not None and len(suggestions) < len(exc.suggestions):
+        fraction = amplitude * (1 - SUGGESTION_MARGIN) * scale
+        if item.movement is not None:
+            suggestions += [phrase(f"items[{k}].{key}", "<=", fraction * v, "rad")
+                            for key, v in item.ranges().items() if v > 0]
+        else:
+            suggestions.append(phrase(f"items[{k}].amplitude", "<=", fraction, "%"))
+    text = str(exc)
+    if "; to plan: " in text:
+        text = text.rsplit("; to plan: ", 1)[0] + f"; to plan: {', '.join(suggestions)}"
+    return InfeasiblePlan(
+        f"{session.source}: items[{k}] ({item.label()}, {which} of {len(scales)}, amplitude"
+        f" {100 * scale:.0f} %): {text}", limit=exc.limit, required=exc.required,
+        suggestions=suggestions,
+        details={**exc.details, "item": k, "repetitions": reps, "amplitude_percent":
+                 100 * scale})
+
+
 def _check_budget(session: SessionConfig, items: list[tuple[PlanningExercise, int, float]],
                   robot: RobotConfig, patient: PatientConfig) -> None:
     """The whole session (every repetition at full range, every rest) within the duration
@@ -515,8 +560,6 @@ def plan_session(source: str | Path | SessionConfig, *, intervals: int | None = 
 def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
                   robot: Robot | None) -> SessionPlan:
     """:func:`plan_session`, reporting its phases to the installed progress."""
-    from prs3opt.exceptions import InfeasiblePlan
-
     t_start = time.perf_counter()
     session = source if isinstance(source, SessionConfig) else load_session(source)
     phase(f"checking session {session.name}, its robot and its patient")
@@ -569,10 +612,7 @@ def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
                 try:
                     plan = plan_exercise(rex, robot=robot)
                 except InfeasiblePlan as exc:
-                    raise InfeasiblePlan(
-                        f"{session.source}: items[{k}] ({session.items[k].label()}, amplitude"
-                        f" {100 * s:.0f} %): {exc}", limit=exc.limit, details=exc.details
-                    ) from None
+                    raise item_infeasible(session, k, scales, s, exc) from None
                 except VerificationError as exc:
                     raise VerificationError(
                         f"{session.source}: items[{k}] ({session.items[k].label()}): {exc}",

@@ -40,7 +40,8 @@ if TYPE_CHECKING:
     from prs3opt.ocp.trajectories import JointTrajectory, PathTrajectory
     from prs3opt.ocp.transcriptions.base import Built, Transcription
 
-__all__ = ["OcpSolution", "MAX_REFINEMENTS", "solve_ocp", "built_nlp", "clear_cache"]
+__all__ = ["OcpSolution", "MAX_REFINEMENTS", "ACTIVE_FRACTION", "solve_ocp", "built_nlp",
+           "clear_cache", "active_limits"]
 
 
 @dataclass(frozen=True)
@@ -355,7 +356,7 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
         rounds.append(_solve_once(problem, built, tr, args, warm, build_time))
         last = rounds[-1]
         if not last.stats["success"]:
-            _raise_solver(rounds)
+            _raise_solver(rounds, problem, tr, built)
         w = np.asarray(last.res["x"]).ravel()
         left_out = tuple(n for n in blocks_in_force(problem) if n not in built.blocks)
         margins = tr.margins(problem, w, left_out)
@@ -395,13 +396,41 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
     )
 
 
-def _raise_solver(rounds: list[_Round]) -> None:
+#: A block of rows is named active at IPOPT's last iterate within this fraction of its
+#: scale from a bound (the relative margin of :func:`prs3opt.ocp.screening.block_margins`).
+ACTIVE_FRACTION = 0.01
+
+
+def active_limits(problem: OcpProblem, tr: Transcription, built: Built,
+                  w: np.ndarray) -> dict[str, float]:
+    """The limits active (within :data:`ACTIVE_FRACTION` of a bound, or beyond it) at an
+    iterate ``w``, by block name, with their relative margins; ``max_stretch`` (margin 0)
+    when a ``shaped`` plan's duration is at its longest."""
+    out: dict[str, float] = {}
+    try:
+        margins = tr.margins(problem, w, built.blocks)
+        duration = float(tr.unpack(problem, w)[2])
+    except (RuntimeError, ValueError, IndexError, KeyError):  # the failure's own error wins
+        return out
+    out.update({k: float(m) for k, m in margins.items() if not m >= ACTIVE_FRACTION})
+    longest = problem.options.max_stretch * problem.reference.duration
+    if problem.mode == "shaped" and duration >= (1 - ACTIVE_FRACTION) * longest:
+        out["max_stretch"] = float((longest - duration) / longest)
+    return dict(sorted(out.items(), key=lambda kv: kv[1]))
+
+
+def _raise_solver(rounds: list[_Round], problem: OcpProblem, tr: Transcription,
+                  built: Built) -> None:
     stats = rounds[-1].stats
     wall = sum(r.wall for r in rounds)
+    active = active_limits(problem, tr, built, np.asarray(rounds[-1].res["x"]).ravel())
+    named = (f"; limits active at its last iterate: {', '.join(active)}" if active else
+             "; no limit was active at its last iterate")
     raise InfeasiblePlan(
         f"the optimiser found no plan within the limits: IPOPT returned"
         f" {stats['return_status']!r} after {stats['iter_count']} iterations"
-        f" ({wall:.3g} s); relax a limit or lengthen the exercise",
-        limit="solver", details={"status": stats["return_status"], "stats": stats},
+        f" ({wall:.3g} s){named}; relax a limit or lengthen the exercise",
+        limit="solver", details={"status": stats["return_status"], "stats": stats,
+                                 "active": active},
+        suggestions=[],
     )
-
