@@ -194,7 +194,8 @@ def run_job(job: BatchJob) -> dict[str, Any]:
     -------
     dict
         The record (name, file, kind, patient, status ``ok`` or ``failed``, error_type,
-        message, duration_s, planning_time_s, warnings, worker) and ``files``: file name ->
+        message, duration_s, planning_time_s, warnings, worker; for an infeasible plan
+        ``diagnosis``: its limit, requirement and suggestions) and ``files``: file name ->
         bytes of every file written (empty when the job failed).
     """
     t0 = time.perf_counter()
