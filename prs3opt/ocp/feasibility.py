@@ -284,6 +284,12 @@ def _describe(r: Requirement, side: str) -> str:
         more = f" (or: {', '.join(alt)})" if alt else ""
         hardware = "" if r.suggestion.startswith(r.limit) else (
             ", beyond the robot file's limit: the exercise must be slower or longer")
+        if not r.extra["alone"]:
+            hardware = (f"; no {r.limit} alone fits it (the other speed limit binds too): the"
+                        " exercise must be slower or longer")
+            return (f"{r.limit}: {r.what} {where}; slowed to the limits in force it needs"
+                    f" {r.extra['stretch_needed']:.3f} times its duration, beyond max_stretch"
+                    f" = {r.extra['max_stretch']:g}{hardware}{more}")
         return (f"{r.limit}: {r.what} {where}; slowed to the limit in force,"
                 f" {_value(r.limit, r.bound)}, it needs {r.extra['stretch_needed']:.3f} times"
                 f" its duration, beyond max_stretch = {r.extra['max_stretch']:g}; within"
@@ -508,7 +514,7 @@ def _speed(problem: OcpProblem, t: np.ndarray, q: np.ndarray, dq: np.ndarray,
         f"the path moves at up to {_value(key, float(values[key].max()))}",
         suggestion=fix or (alternatives.pop(0) if alternatives else ""),
         extra={"max_stretch": stretch, "stretch_needed": stretch_needed,
-               "alternatives": alternatives})]
+               "alternatives": alternatives, "alone": need is not None})]
 
 
 def _smallest(at: Callable[[float], float], span: float, bound: float,

@@ -1,0 +1,253 @@
+"""Diagnoses that say what would work: every suggestion is planned, and a value 2 % on the
+wrong side of it is not.
+
+For each kind of infeasibility (force, speed, range of motion, stroke, workspace) the test
+reads the suggestion phrase of the error, converts it back to SI by hand (the units a user
+writes: N, mm, deg, deg/s, %), plans the exercise with it (the plan passes the independent
+dense check of prs3opt.verify) and plans it again 2 % on the wrong side, which must fail.
+Where a closed form exists the requirement is checked against it (the working range of
+motion: 0.8 x 15 deg of eversion for the default patient).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+from prs3opt.exceptions import InfeasiblePlan
+from prs3opt.exercise import PlanningExercise
+from prs3opt.model.robot import load_robot
+from prs3opt.ocp.feasibility import phrase, pose_words
+from prs3opt.plan import plan_exercise
+from prs3opt.session import plan_session, scale_reference, session_from_dict
+
+#: The unit a suggestion is written in -> its SI factor (typed here, not taken from prs3opt).
+TO_SI = {"N": 1.0, "mm": 1e-3, "mm/s": 1e-3, "deg": math.pi / 180, "deg/s": math.pi / 180,
+         "%": 0.01, "": 1.0}
+PHRASE = re.compile(r"^(?P<name>\S+) (?P<op>>=|<=) (?P<value>-?\d+(\.\d+)?)(?: (?P<unit>\S+))?$")
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("paper")
+
+
+def ramp_hold_ramp(alpha: float, beta: float, ramp: float = 1.0) -> dict:
+    return {"type": "sequence", "parts": [
+        {"type": "ramp", "duration": ramp, "to": [0.0, alpha, beta]},
+        {"type": "hold", "duration": 0.5},
+        {"type": "ramp", "duration": ramp, "to": [0.0, 0.0, 0.0]}]}
+
+
+def exercise(reference: dict, limits: dict | None = None, patient: str | None = "default",
+             intervals: int = 30, **more) -> PlanningExercise:
+    return PlanningExercise.model_validate({
+        "robot": "paper", "patient": patient, "mode": "shaped", "reference": reference,
+        "limits": limits or {}, "ocp": {"intervals": intervals, **more.pop("ocp", {})},
+        **more})
+
+
+def parse(text: str) -> tuple[str, str, float]:
+    """(name, op, value in SI) of a suggestion phrase."""
+    m = PHRASE.match(text)
+    assert m, f"not a suggestion phrase: {text!r}"
+    return m["name"], m["op"], float(m["value"]) * TO_SI[m["unit"] or ""]
+
+
+def refused(ex: PlanningExercise, robot, limit: str) -> InfeasiblePlan:
+    with pytest.raises(InfeasiblePlan) as err:
+        plan_exercise(ex, robot=robot)
+    assert err.value.limit.startswith(limit), str(err.value)
+    return err.value
+
+
+def wrong_side(op: str, value: float) -> float:
+    """2 % on the side that does not plan: below a ``>=``, above a ``<=`` (for a positive
+    value)."""
+    return value * (0.98 if op == ">=" else 1.02)
+
+
+def assert_one_line_with(err: InfeasiblePlan, suggestion: str) -> None:
+    text = str(err)
+    assert "\n" not in text and f"to plan: {suggestion}" in text
+
+
+# ---------------------------------------------------------------------- the phrases
+def test_phrases_round_in_the_safe_direction() -> None:
+    assert phrase("force_max", ">=", 52.31, "N") == "force_max >= 52.4 N"
+    assert phrase("force_min", "<=", -40.31, "N") == "force_min <= -40.4 N"
+    assert phrase("stroke_min", "<=", 0.0998567, "m") == "stroke_min <= 99.85 mm"
+    assert phrase("platform_speed", ">=", math.radians(5.561), "rad/s") == \
+        "platform_speed >= 5.57 deg/s"
+    assert phrase("amplitude", "<=", 0.83777, "%") == "amplitude <= 83.7 %"
+    assert parse("stroke_min <= 99.85 mm") == ("stroke_min", "<=", pytest.approx(0.09985))
+
+
+def test_poses_are_in_anatomical_words_by_side() -> None:
+    assert pose_words([0.0, 0.1, 0.2], "right") == \
+        "11.46 deg plantarflexion, 5.73 deg inversion (right foot)"
+    assert pose_words([0.0, 0.1, -0.2], "left") == \
+        "11.46 deg dorsiflexion, 5.73 deg eversion (left foot)"
+    assert pose_words([0.005, 0.0, 0.0]) == "neutral, height +5.0 mm (right foot)"
+
+
+# ---------------------------------------------------------------------- force
+def test_force_suggestion_plans_and_two_percent_less_does_not(robot) -> None:
+    ref = ramp_hold_ramp(0.1, 0.3)
+    err = refused(exercise(ref, {"force_max": 33.0}), robot, "force_max")
+    assert len(err.suggestions) == 1
+    name, op, value = parse(err.suggestions[0])
+    assert (name, op) == ("force_max", ">=")
+    assert err.required > 33.0 and value >= err.required
+    assert_one_line_with(err, err.suggestions[0])
+    # the whole reference's peak, not the first crossing: at the held end pose
+    assert err.details["time"] == pytest.approx(1.0, abs=0.51)
+    plan = plan_exercise(exercise(ref, {"force_max": value}), robot=robot)
+    assert max(m.value for k, m in plan.verification.margins.items()
+               if k.startswith("force_max")) <= value * (1 + 1e-9)
+    refused(exercise(ref, {"force_max": wrong_side(op, value)}), robot, "force_max")
+
+
+# ---------------------------------------------------------------------- speed
+def test_speed_suggestion_plans_and_two_percent_less_does_not(robot) -> None:
+    ref = ramp_hold_ramp(0.0, 0.3)
+    err = refused(exercise(ref, intervals=200, speed_limit=0.09), robot, "platform_speed")
+    name, op, value = parse(err.suggestions[0])
+    assert (name, op) == ("speed_limit", ">=")  # the exercise's key: it is the bound in force
+    assert err.required > 0.09 and value >= err.required
+    plan = plan_exercise(exercise(ref, intervals=200, speed_limit=value), robot=robot)
+    assert plan.duration <= 3.0 * 2.5 * (1 + 1e-6)
+    refused(exercise(ref, intervals=200, speed_limit=wrong_side(op, value)), robot,
+            "platform_speed")
+
+
+def test_speed_beyond_the_robot_asks_for_a_longer_exercise(tmp_path) -> None:
+    # the robot file's platform speed cannot be raised: lengthen the exercise (max_stretch)
+    slow = load_robot(_robot_file(tmp_path, "platform_speed: 3.0 ", "platform_speed: 0.09"))
+    ref = ramp_hold_ramp(0.0, 0.3)
+    err = refused(exercise(ref, intervals=200), slow, "platform_speed")
+    assert "beyond the robot file's limit: the exercise must be slower or longer" in str(err)
+    name, op, value = parse(err.suggestions[0])
+    assert (name, op) == ("max_stretch", ">=") and value > 3.0
+    plan = plan_exercise(exercise(ref, intervals=200, ocp={"max_stretch": value}), robot=slow)
+    assert 3.0 * 2.5 < plan.duration <= value * 2.5 * (1 + 1e-6)
+    refused(exercise(ref, intervals=200, ocp={"max_stretch": wrong_side(op, value)}), slow,
+            "platform_speed")
+
+
+# ---------------------------------------------------------------------- range of motion
+def test_range_suggests_the_amplitude_that_fits(robot) -> None:
+    # eversion (alpha < 0, right foot) to 0.25 rad against 0.8 x 15 deg = 12 deg
+    ref = ramp_hold_ramp(-0.25, 0.0)
+    err = refused(exercise(ref), robot, "range_of_motion_alpha_min")
+    assert err.required == pytest.approx(-0.25)
+    assert err.details["bound"] == pytest.approx(-0.8 * math.radians(15))
+    assert "deg of eversion" in str(err) and "working limit of 12.00 deg" in str(err)
+    name, op, value = parse(err.suggestions[0])
+    assert (name, op) == ("amplitude", "<=")
+    fits = 0.8 * math.radians(15) / 0.25
+    assert fits - 2.5e-3 <= value <= fits  # the margin (0.1 %), then down to 0.1 %
+    plan_exercise(exercise(scale_reference(_spec(ref), value, (0.0, 0.0, 0.0))), robot=robot)
+    refused(exercise(scale_reference(_spec(ref), wrong_side(op, value), (0.0, 0.0, 0.0))),
+            robot, "range_of_motion")
+
+
+def _spec(ref: dict):
+    return PlanningExercise.model_validate({"reference": ref}).reference
+
+
+# ---------------------------------------------------------------------- stroke
+def test_stroke_suggestion_plans_and_two_percent_higher_does_not(robot) -> None:
+    ref = ramp_hold_ramp(0.0, 0.5)
+    err = refused(exercise(ref, {"stroke_min": 0.15}), robot, "stroke_min")
+    name, op, value = parse(err.suggestions[0])
+    assert (name, op) == ("stroke_min", "<=") and value <= err.required < 0.15
+    plan = plan_exercise(exercise(ref, {"stroke_min": value}), robot=robot)
+    assert plan.verification.margins["stroke_min"].margin >= 0
+    refused(exercise(ref, {"stroke_min": wrong_side(op, value)}), robot, "stroke_min")
+
+
+# ---------------------------------------------------------------------- workspace
+def test_workspace_limit_suggestion_plans_and_two_percent_less_does_not(robot) -> None:
+    ref = ramp_hold_ramp(0.2, 0.3)
+    err = refused(exercise(ref, {"spherical_cone": 0.5}), robot, "spherical_cone")
+    name, op, value = parse(err.suggestions[0])
+    assert (name, op) == ("spherical_cone", ">=") and value >= err.required > 0.5
+    plan_exercise(exercise(ref, {"spherical_cone": value}), robot=robot)
+    refused(exercise(ref, {"spherical_cone": wrong_side(op, value)}), robot, "spherical_cone")
+
+
+def test_beyond_the_hardware_the_exercise_must_change(robot) -> None:
+    # far plantarflexion: the robot file's own workspace limits cannot be loosened
+    ref = ramp_hold_ramp(0.0, 1.0)
+    err = refused(exercise(ref, patient=None), robot, "")
+    assert "the exercise must change" in str(err)
+    assert [s.split()[0] for s in err.suggestions] == ["amplitude"]
+    name, op, value = parse(err.suggestions[0])
+    plan_exercise(exercise(scale_reference(_spec(ref), value, (0.0, 0.0, 0.0)), patient=None),
+                  robot=robot)
+    refused(exercise(scale_reference(_spec(ref), wrong_side(op, value), (0.0, 0.0, 0.0)),
+                     patient=None), robot, "")
+
+
+# ---------------------------------------------------------------------- sessions
+def _left_patient(tmp_path: Path) -> str:
+    text = (Path(__file__).parents[1] / "configs" / "patients" / "default.yaml").read_text()
+    path = tmp_path / "left.yaml"
+    path.write_text(text.replace("side: right", "side: left"))
+    return str(path)
+
+
+def _robot_file(tmp_path: Path, old: str, new: str) -> str:
+    """The paper robot's file with one limit of its own changed."""
+    text = (Path(__file__).parents[1] / "configs" / "robot" / "paper.yaml").read_text()
+    assert old in text
+    path = tmp_path / "robot.yaml"
+    path.write_text(text.replace(old, new))
+    return str(path)
+
+
+def _tight_robot(tmp_path: Path) -> str:
+    return _robot_file(tmp_path, "spherical_cone: 0.8 ", "spherical_cone: 0.45")
+
+
+def _session(tmp_path: Path, inversion: float, eversion: float) -> dict:
+    return {"name": "left", "robot": _tight_robot(tmp_path), "patient": _left_patient(tmp_path),
+            "warmup_percent": [50], "rest_start_s": 0.5, "rest_end_s": 0.5, "intervals": 30,
+            "items": [{"movement": "inversion_eversion", "inversion_deg": inversion,
+                       "eversion_deg": eversion, "speed_deg_s": 20, "hold_s": 0.2,
+                       "repetitions": 3}]}
+
+
+def test_session_names_item_repetitions_and_degrees_for_a_left_foot(tmp_path) -> None:
+    # the warm-up at 50 % fits the tightened ball joints, the full range does not
+    cfg = session_from_dict(_session(tmp_path, 4.0, 2.0), file="s.yaml")
+    with pytest.raises(InfeasiblePlan) as err:
+        plan_session(cfg, progress=False)
+    text = str(err.value)
+    assert re.search(r"s.yaml: items\[0\] \(inversion / eversion, repetitions 2 and 3 of 3,"
+                     r" amplitude 100 %\): spherical_cone", text), text
+    assert "(left foot)" in text and " deg inversion" in text
+    assert err.value.details["item"] == 0 and err.value.details["repetitions"] == [2, 3]
+    found = dict(parse(s)[0::2] for s in err.value.suggestions)
+    assert set(found) == {"items[0].inversion", "items[0].eversion"}
+    inv, ev = (math.degrees(found[f"items[0].{k}"]) for k in ("inversion", "eversion"))
+    assert 2.0 < inv < 4.0 and 1.0 < ev < 2.0 and inv / 4.0 == pytest.approx(ev / 2.0, abs=3e-3)
+    plan_session(session_from_dict(_session(tmp_path, inv, ev), file="s.yaml"), progress=False)
+    with pytest.raises(InfeasiblePlan, match="spherical_cone"):
+        plan_session(session_from_dict(_session(tmp_path, 1.02 * inv, 1.02 * ev),
+                                       file="s.yaml"), progress=False)
+
+
+# ---------------------------------------------------------------------- IPOPT
+def test_an_ipopt_failure_names_the_active_limits(robot) -> None:
+    # 2 % above the speed requirement on a coarse grid: the diagnosis passes, IPOPT does not
+    ref = ramp_hold_ramp(0.0, 0.3)
+    ex = exercise(ref, intervals=30, speed_limit=0.1, ocp={"max_iter": 150})
+    with pytest.raises(InfeasiblePlan, match="limits active at its last iterate: .*platform_speed"
+                       ) as err:
+        plan_exercise(ex, robot=robot)
+    assert err.value.limit == "solver" and "platform_speed" in err.value.details["active"]
