@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -89,7 +90,8 @@ def test_infeasible_force_limit_exits_3_and_writes_nothing(
     out = tmp_path / "out"
     assert main(["plan", str(_write(tmp_path, extra)), "--out", str(out)]) == 3
     err = capsys.readouterr().err
-    assert "force_max" in err and "alpha" in err and "N" in err
+    assert err.startswith("prs3opt: InfeasiblePlan: force_max: ") and " deg " in err
+    assert re.search(r"; to plan: force_max >= \d+\.\d N$", err.strip()), err
     assert len(err.splitlines()) == 1
     assert not out.exists()
 
