@@ -49,7 +49,7 @@ from prs3opt.config import (
     resolve_config,
     validate_model,
 )
-from prs3opt.exceptions import ConfigError
+from prs3opt.exceptions import ConfigError, InfeasiblePlan
 from prs3opt.exercise import LimitOverrides, check_tightens, combine_overrides
 from prs3opt.session_config import SessionConfig, load_session
 from prs3opt.units import DEG, SPEED_MAX, to_deg, to_si
@@ -306,8 +306,17 @@ def plan_programme(programme: Programme | str | Path, *, which: list[int] | None
     prog = programme if isinstance(programme, Programme) else load_programme(programme)
     sessions = prog.sessions()
     chosen = sessions if which is None else [sessions[i] for i in which]
-    return [(s, plan_session(s.config, intervals=intervals, progress=progress))
-            for s in chosen]
+    out = []
+    for s in chosen:
+        try:
+            out.append((s, plan_session(s.config, intervals=intervals, progress=progress)))
+        except InfeasiblePlan as exc:  # the session in the programme, then its item
+            raise InfeasiblePlan(
+                f"{prog.config.source}: session {s.index + 1} (week {s.week}, session"
+                f" {s.number}): {exc}", limit=exc.limit, required=exc.required,
+                suggestions=exc.suggestions, details={**exc.details, "session": s.index}
+            ) from None
+    return out
 
 
 def programme_figure(programme: Programme, ax=None):

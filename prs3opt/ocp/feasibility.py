@@ -32,6 +32,7 @@ The checks, each over the samples the mode must keep:
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -269,14 +270,16 @@ def _excess(r: Requirement) -> float:
 
 def _describe(r: Requirement, side: str) -> str:
     slider = f" on slider {r.slider}" if r.slider else ""
-    where = (f"at t = {r.time:.3f} s ({pose_words(r.pose, side)}; {r.count} samples"
-             " beyond the limit)")
+    samples = f"{r.count} sample{'s' if r.count != 1 else ''}"
+    where = f"at t = {r.time:.3f} s ({pose_words(r.pose, side)}; {samples} beyond the limit)"
     if r.limit.startswith("range_of_motion_"):
         direction = rom_direction(r.limit, side)
         return (f"{r.limit}: the exercise reaches {abs(r.required) / DEG:.2f} deg of"
                 f" {direction} {where}, beyond the patient's working limit of"
                 f" {abs(r.bound) / DEG:.2f} deg in {direction} (the patient's range is the"
                 " limit: the exercise must change)")
+    if r.limit == "ankle_misalignment_max":
+        return f"{r.limit}: {r.what} ({pose_words(r.pose, side)})"
     if r.limit == "reachability":
         return f"reachability: {r.what} {where} (the mechanism's reach: the exercise must change)"
     if r.limit in _SPEEDS:
@@ -402,8 +405,10 @@ def _ankle(problem: OcpProblem, t: np.ndarray, q: np.ndarray) -> list[Requiremen
     except InfeasiblePlan as exc:
         d = exc.details
         key = "ankle_misalignment_max"
+        what = re.sub(r"; this \w+ needs ankle_misalignment_max >= [^;]*", "",
+                      str(exc).split(": ", 1)[1])
         return [Requirement(key, float(d["required"]), float(d["bound"]), float(d["time"]),
-                            int(d["sample"]), tuple(d["pose"]), 1, str(exc).split(": ", 1)[1],
+                            int(d["sample"]), tuple(d["pose"]), 1, what,
                             suggestion=phrase(key, ">=", _with_margin(key, d["required"], True),
                                               "m"),
                             extra={"required_pivot_ankle": d["required_pivot_ankle"]})]
