@@ -21,6 +21,7 @@ import numpy as np
 
 from prs3opt.exceptions import VerificationError
 from prs3opt.limits import AngleBounds, Margin, margin_of, nominal_bounds, slider_key
+from prs3opt.model.tape import Tape
 
 if TYPE_CHECKING:
     from prs3opt.config import Limits
@@ -99,17 +100,22 @@ def dense_grid(duration: float, rate: float = 1000.0) -> np.ndarray:
 
 
 def sample_dense(problem: OcpProblem, trajectory, rate: float = 1000.0) -> DenseTrajectory:
-    """Sample a trajectory and recompute every model quantity on the dense grid."""
+    """Sample a trajectory and recompute every model quantity on the dense grid.
+
+    The kinematics, the slider motion, the load and the forces are evaluated from the
+    symbolic model by :class:`~prs3opt.model.tape.Tape` (NumPy over the Functions'
+    instructions), not by the compiled libraries the solver runs: a corrupt or foreign
+    library cannot make a plan pass.
+    """
     robot = problem.robot
     t = dense_grid(trajectory.duration, rate)
     q, dq, ddq, dddq = trajectory.sample(t)
     progress = trajectory.progress(t)
     q_ref = problem.reference.evaluate(progress)[0]
-    x, y, gamma, _h, theta, root, cone, jac = robot.evaluate("kinematics", q)
-    h, dh, ddh, dddh, omega = robot.evaluate("derivatives", q, dq, ddq, dddq)
-    n = t.size
-    lv = np.asarray(problem.load.function().map(n)(t[None, :], q.T, dq.T)).T
-    force = robot.evaluate("inverse_dynamics", q, dq, ddq, lv)[0]
+    x, y, gamma, _h, theta, root, cone, jac = robot.tape("kinematics")(q)
+    h, dh, ddh, dddh, omega = robot.tape("derivatives")(q, dq, ddq, dddq)
+    lv = Tape(problem.load.function())(t[:, None], q, dq)[0]
+    force = robot.tape("inverse_dynamics")(q, dq, ddq, lv)[0]
     cond = robot.condition_number(jac.reshape(-1, 3, 3))
     return DenseTrajectory(t, q, dq, ddq, dddq, x[:, 0], y[:, 0], gamma[:, 0], h, dh, ddh, dddh,
                            omega, force, theta, cone, root, cond, q_ref, progress)

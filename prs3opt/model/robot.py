@@ -16,6 +16,7 @@ from prs3opt.model.cache import compiled_functions
 from prs3opt.model.dynamics import LOAD_SIZE
 from prs3opt.model.load import Load
 from prs3opt.model.symbolic import SymbolicModel, symbolic_model
+from prs3opt.model.tape import Tape
 
 __all__ = ["Robot", "load_robot", "InverseKinematics", "ForwardKinematics", "SliderMotion"]
 
@@ -108,6 +109,7 @@ class Robot:
         self._compiled_tried = False
         self._maps: dict[tuple[str, int], ca.Function] = {}
         self._fk: dict[str, ca.Function] = {}
+        self._tapes: dict[str, Tape] = {}
 
     # ------------------------------------------------------------------ evaluation
     @property
@@ -126,6 +128,14 @@ class Robot:
     def function(self, name: str) -> ca.Function:
         """The named symbolic ``casadi.Function`` (virtual machine)."""
         return self.model.functions[name]
+
+    def tape(self, name: str) -> Tape:
+        """The named Function's instructions run by NumPy (:class:`~prs3opt.model.tape.Tape`):
+        the dense check's own evaluator, independent of the compiled libraries and of
+        CasADi's virtual machine."""
+        if name not in self._tapes:
+            self._tapes[name] = Tape(self.model.functions[name])
+        return self._tapes[name]
 
     def evaluate(self, name: str, *inputs: np.ndarray, compiled: bool | None = None) -> list:
         """Evaluate a model Function over samples.
