@@ -77,8 +77,9 @@ DEFAULT_BACKOFF = 1e-5
 Sense = Literal["upper", "lower"]
 #: Where a bound comes from: the robot file's ``limits:`` (hardware, only tightened
 #: elsewhere), the patient file (range of motion), the mechanism itself (always on), the
-#: robot's ``drive:``, a plan's own conditions, or the stream's checks.
-Source = Literal["robot", "patient", "mechanism", "drive", "plan", "stream"]
+#: robot's ``drive:``, a plan's own conditions, the stream's checks, or the patient's load
+#: between the dense check's samples (:mod:`prs3opt.between_samples`).
+Source = Literal["robot", "patient", "mechanism", "drive", "plan", "stream", "load"]
 #: The patient's range of motion ((alpha_lo, alpha_hi), (beta_lo, beta_hi)), rad.
 AngleBounds = tuple[tuple[float, float], tuple[float, float]]
 
@@ -188,6 +189,14 @@ LIMITS: Mapping[str, LimitSpec] = _table(
               symmetric=True, source="drive", scale=1.0),
     LimitSpec("rest_at_ends", "|dq|, |d2q/dt2| at the start and the end", "", "upper",
               "being at rest at the start and the end", source="plan", scale=1.0),
+    LimitSpec("force_min_between_samples", "F_i between two check samples", "N", "lower",
+              "the pulling force of an actuator, between the check's samples (where the"
+              " patient's wrench varies faster than the check grid)", per_slider=True,
+              source="load", scale=1.0, bound_of="force_min"),
+    LimitSpec("force_max_between_samples", "F_i between two check samples", "N", "upper",
+              "the pushing force of an actuator, between the check's samples (where the"
+              " patient's wrench varies faster than the check grid)", per_slider=True,
+              source="load", scale=1.0, bound_of="force_max"),
     LimitSpec("stroke_min_between_samples", "H_i between two setpoints", "m", "lower",
               "the lower end of the actuator travel, between two setpoints", source="stream",
               scale=0.1, bound_of="stroke_min"),

@@ -45,7 +45,8 @@ from prs3opt.ocp import OcpProblem, OcpSolution, all_blocks, check_feasibility, 
 from prs3opt.progress import phase
 from prs3opt.verify import Verification, verification_error, verify
 
-__all__ = ["Plan", "Backoff", "BACKOFF_ROUNDS", "BACKOFF_SAFETY", "CSV_COLUMNS", "CSV_UNITS",
+__all__ = ["Plan", "Backoff", "BACKOFF_ROUNDS", "BACKOFF_SAFETY", "LOAD_BACKOFF_MAX", "CSV_COLUMNS",
+           "CSV_UNITS",
            "ANKLE_COLUMNS", "dense_columns", "dense_table", "dense_csv", "dense_dataframe",
            "backoff_limits", "raised_backoff", "plan_exercise", "solve_within_limits",
            "build_problem", "exercise_reference"]
@@ -54,6 +55,10 @@ __all__ = ["Plan", "Backoff", "BACKOFF_ROUNDS", "BACKOFF_SAFETY", "CSV_COLUMNS",
 BACKOFF_ROUNDS = 4
 #: A limit's back-off is raised by this factor times the excess the check measured.
 BACKOFF_SAFETY = 2.0
+#: The largest back-off that a force passed between the dense samples (a peak of the
+#: patient's wrench the OCP's points do not see, :mod:`prs3opt.between_samples`) may ask;
+#: a larger peak is refused (exit 3, naming the limit, time and value), not planned around.
+LOAD_BACKOFF_MAX = 0.05
 
 
 @dataclass(frozen=True)
@@ -133,7 +138,8 @@ def raised_backoff(problem: OcpProblem, passed: Iterable[Margin], check: str, af
     -------
     tuple or None
         (the new back-off by key, the records of the raises), or None when a passed limit is
-        not one the OCP can back off (:func:`backoff_limits`).
+        not one the OCP can back off (:func:`backoff_limits`), or is a force passed between
+        the dense samples by more than :data:`LOAD_BACKOFF_MAX` would cover.
     """
     bounds = nominal_bounds(problem.limits, problem.rom)
     allowed = backoff_limits(problem)
@@ -144,6 +150,8 @@ def raised_backoff(problem: OcpProblem, passed: Iterable[Margin], check: str, af
         if key not in allowed:
             return None
         ref = _scale(key, bounds[key])
+        if spec(m.name).source == "load" and BACKOFF_SAFETY * m.excess / ref > LOAD_BACKOFF_MAX:
+            return None
         rel = problem.backoff_of(key) + max(BACKOFF_SAFETY * m.excess / ref, DEFAULT_BACKOFF)
         mine = (plan_margins or {}).get(m.name)
         if mine is not None:

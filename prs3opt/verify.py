@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from prs3opt.between_samples import between_samples_margins
 from prs3opt.exceptions import VerificationError
 from prs3opt.limits import AngleBounds, Margin, margin_of, nominal_bounds, slider_key
 from prs3opt.model.tape import Tape
@@ -255,7 +256,9 @@ def verify(problem: OcpProblem, trajectory, rate: float = 1000.0, *,
         violated limit with its value, bound, time and excess.
     """
     d = with_ankle(problem, sample_dense(problem, trajectory, rate))
-    result = Verification(d, dense_margins(d, problem.limits, problem.rom, problem.ankle))
+    margins = dense_margins(d, problem.limits, problem.rom, problem.ankle)
+    margins.update({m.name: m for m in between_samples_margins(problem, trajectory, d)})
+    result = Verification(d, margins)
     if result.violations and raise_on_violation:
         raise verification_error(result.violations, rate)
     return result

@@ -132,10 +132,22 @@ class Robot:
     def tape(self, name: str) -> Tape:
         """The named Function's instructions run by NumPy (:class:`~prs3opt.model.tape.Tape`):
         the dense check's own evaluator, independent of the compiled libraries and of
-        CasADi's virtual machine."""
+        CasADi's virtual machine. ``"load_sensitivity"`` is dF/dload
+        (``(q, dq, ddq, load) -> (3 x LOAD_SIZE)``, column-major), for the check between
+        samples (:mod:`prs3opt.between_samples`)."""
         if name not in self._tapes:
-            self._tapes[name] = Tape(self.model.functions[name])
+            self._tapes[name] = Tape(self._load_sensitivity() if name == "load_sensitivity"
+                                     else self.model.functions[name])
         return self._tapes[name]
+
+    def _load_sensitivity(self) -> ca.Function:
+        """``load_sensitivity(q, dq, ddq, load) -> dF/dload`` (3 x LOAD_SIZE, dense, N per
+        unit of each load entry): the forces are affine in the wrench's entries."""
+        f = self.model.functions["inverse_dynamics"]
+        q, dq, ddq = (ca.SX.sym(n, 3) for n in ("q", "dq", "ddq"))
+        lv = ca.SX.sym("load", LOAD_SIZE)
+        jac = ca.densify(ca.jacobian(f(q, dq, ddq, lv), lv))
+        return ca.Function("load_sensitivity", [q, dq, ddq, lv], [jac])
 
     def evaluate(self, name: str, *inputs: np.ndarray, compiled: bool | None = None) -> list:
         """Evaluate a model Function over samples.
