@@ -22,6 +22,7 @@ from typing import Any
 
 from prs3opt.diagnostics import Diagnostics
 from prs3opt.io import csv_text, figure_png, json_text, write_folder
+from prs3opt.model.cache import cache_records
 from prs3opt.plan import Plan, dense_csv
 from prs3opt.progress import phase
 from prs3opt.report import exercise_report, render_outputs, session_report
@@ -52,8 +53,11 @@ SERVO_DPI = 120
 
 def report_json(report: dict[str, Any], diagnostics: Diagnostics | None = None) -> bytes:
     """report.json: strict JSON of ``report``, its ``warnings`` followed by the captured
-    diagnostics (each message once)."""
+    diagnostics (each message once), and ``cache``: what happened to each compiled library
+    this process used (:func:`prs3opt.model.cache.cache_records`: hit, built or rebuilt, and
+    why)."""
     rep = dict(report)
+    rep.setdefault("cache", cache_records())
     warnings = [str(w) for w in rep.get("warnings", [])]
     for m in diagnostics.messages() if diagnostics is not None else []:
         if m not in warnings:

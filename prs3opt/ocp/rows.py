@@ -25,7 +25,6 @@ from __future__ import annotations
 import hashlib
 import os
 import subprocess
-import tempfile
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +34,13 @@ import casadi as ca
 import numpy as np
 
 from prs3opt.limits import backed_off, nominal_bounds, spec
-from prs3opt.model.cache import cache_dir, find_compiler
+from prs3opt.model.cache import (
+    cache_dir,
+    find_compiler,
+    library_identity,
+    self_test,
+    trusted_library,
+)
 from prs3opt.ocp import ankle, condition
 from prs3opt.ocp.problem import hessian_mode, load_function, time_invariant_load
 from prs3opt.ocp.trajectories import flow
@@ -307,35 +312,41 @@ def _pointwise_table(problem: OcpProblem, s: ca.SX,
 
 
 
-def _compiled(funs: tuple[ca.Function, ...]) -> tuple[ca.Function, ...] | None:
+def _compiled(funs: tuple[ca.Function, ...], robot_key: str) -> tuple[ca.Function, ...] | None:
     """The Functions and their Jacobians compiled to C once (cached on disk), as externals.
 
     CasADi's externals find the Jacobian by the name ``jac_<name>`` in the same library, so
-    first derivatives run compiled too. None when there is no C compiler.
+    first derivatives run compiled too. The library is loaded only when its manifest and its
+    self-test against the virtual machine vouch for it, else rebuilt
+    (:func:`~prs3opt.model.cache.trusted_library`). None when there is no C compiler.
     """
+    if find_compiler() is None:
+        return None
     h = hashlib.sha256(f"{ca.__version__}|ocp-blocks".encode())
     for f in funs:
         h.update(f.serialize().encode())
-    folder = cache_dir()
-    lib = folder / f"prs3opt_ocp_{h.hexdigest()[:16]}.so"
-    if not lib.is_file():
+    lib = cache_dir() / f"prs3opt_ocp_{h.hexdigest()[:16]}.so"
+
+    def build(target: Path) -> bool:
         cc = find_compiler()
         if cc is None:
-            return None
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=folder) as tmp:
-            gen = ca.CodeGenerator(f"{lib.stem}.c", {"with_header": False})
-            for f in funs:
-                gen.add(f)
-                gen.add(f.jacobian())
-            gen.generate(tmp + os.sep)
-            target = Path(tmp) / lib.name
-            cmd = [cc, "-O1", "-shared", "-fPIC", "-o", str(target),
-                   str(Path(tmp) / f"{lib.stem}.c"), "-lm"]
-            if subprocess.run(cmd, capture_output=True, check=False).returncode != 0:
-                return None
-            os.replace(target, lib)
-    return tuple(ca.external(f.name(), str(lib)) for f in funs)
+            return False
+        gen = ca.CodeGenerator(f"{target.stem}.c", {"with_header": False})
+        for f in funs:
+            gen.add(f)
+            gen.add(f.jacobian())
+        gen.generate(str(target.parent) + os.sep)
+        cmd = [cc, "-O1", "-shared", "-fPIC", "-o", str(target),
+               str(target.parent / f"{target.stem}.c"), "-lm"]
+        return subprocess.run(cmd, capture_output=True, check=False).returncode == 0
+
+    def load(path: Path) -> tuple[ca.Function, ...]:
+        return tuple(ca.external(f.name(), str(path)) for f in funs)
+
+    reference = {f.name(): f for f in funs}
+    return trusted_library(lib, library_identity(h.hexdigest(), robot_key), build, load,
+                           lambda ext: self_test(dict(zip(reference, ext, strict=True)),
+                                                 reference))
 
 
 _EVALUATORS: OrderedDict[str, dict[str, ca.Function]] = OrderedDict()
@@ -368,7 +379,7 @@ def evaluators(problem: OcpProblem) -> dict[str, ca.Function]:
     if hessian_mode(problem) != "exact" and not problem.is_path_mode:
         # the ankle's rows depend on the reference (its height offset): not compiled
         fixed = {k: f for k, f in funs.items() if k != ankle.BLOCK}
-        compiled = _compiled(tuple(fixed.values()))
+        compiled = _compiled(tuple(fixed.values()), problem.robot.model.key)
         if compiled is not None:
             funs = {**funs, **dict(zip(fixed, compiled, strict=True))}
     if problem.key:
