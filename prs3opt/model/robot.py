@@ -16,6 +16,7 @@ from prs3opt.model.cache import compiled_functions
 from prs3opt.model.dynamics import LOAD_SIZE
 from prs3opt.model.load import Load
 from prs3opt.model.symbolic import SymbolicModel, symbolic_model
+from prs3opt.model.tape import Tape
 
 __all__ = ["Robot", "load_robot", "InverseKinematics", "ForwardKinematics", "SliderMotion"]
 
@@ -108,6 +109,7 @@ class Robot:
         self._compiled_tried = False
         self._maps: dict[tuple[str, int], ca.Function] = {}
         self._fk: dict[str, ca.Function] = {}
+        self._tapes: dict[str, Tape] = {}
 
     # ------------------------------------------------------------------ evaluation
     @property
@@ -126,6 +128,26 @@ class Robot:
     def function(self, name: str) -> ca.Function:
         """The named symbolic ``casadi.Function`` (virtual machine)."""
         return self.model.functions[name]
+
+    def tape(self, name: str) -> Tape:
+        """The named Function's instructions run by NumPy (:class:`~prs3opt.model.tape.Tape`):
+        the dense check's own evaluator, independent of the compiled libraries and of
+        CasADi's virtual machine. ``"load_sensitivity"`` is dF/dload
+        (``(q, dq, ddq, load) -> (3 x LOAD_SIZE)``, column-major), for the check between
+        samples (:mod:`prs3opt.between_samples`)."""
+        if name not in self._tapes:
+            self._tapes[name] = Tape(self._load_sensitivity() if name == "load_sensitivity"
+                                     else self.model.functions[name])
+        return self._tapes[name]
+
+    def _load_sensitivity(self) -> ca.Function:
+        """``load_sensitivity(q, dq, ddq, load) -> dF/dload`` (3 x LOAD_SIZE, dense, N per
+        unit of each load entry): the forces are affine in the wrench's entries."""
+        f = self.model.functions["inverse_dynamics"]
+        q, dq, ddq = (ca.SX.sym(n, 3) for n in ("q", "dq", "ddq"))
+        lv = ca.SX.sym("load", LOAD_SIZE)
+        jac = ca.densify(ca.jacobian(f(q, dq, ddq, lv), lv))
+        return ca.Function("load_sensitivity", [q, dq, ddq, lv], [jac])
 
     def evaluate(self, name: str, *inputs: np.ndarray, compiled: bool | None = None) -> list:
         """Evaluate a model Function over samples.
