@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 
 import casadi as ca
 import numpy as np
@@ -282,7 +283,10 @@ def test_path_modes_refuse_a_path_that_needs_more(patient_file, pivot) -> None:
     assert err.value.limit == "ankle_misalignment_max"
     assert err.value.details["required"] == pytest.approx(need, rel=1e-6)
     assert err.value.details["required_pivot_ankle"] == pytest.approx(need_h, rel=1e-6)
-    suggested = float(str(err.value).split("ankle_misalignment_max >= ")[1].split(" m")[0])
+    (value, unit), = re.findall(r"ankle_misalignment_max >= ([0-9.]+) (mm|m)\b",
+                                str(err.value))
+    suggested = float(value) * (1e-3 if unit == "mm" else 1.0)
+    assert need < suggested < need * 1.01  # the need, with the diagnosis's small margin
     ok = plan_exercise(_exercise(patient_file, pivot=pivot),
                        limits={"ankle_misalignment_max": suggested})
     assert ok.verification.margins["ankle_misalignment_max"].margin >= 0
@@ -381,7 +385,7 @@ def test_cli_refuses_in_one_line_with_what_the_path_needs(tmp_path, capsys) -> N
                  "--limit", "ankle_misalignment_max=0.02", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err.strip()
     assert code == 3 and len(err.splitlines()) == 1
-    assert "ankle_misalignment_max >= 0.02602 m" in err and "25.2 mm" in err
+    assert "ankle_misalignment_max >= 26.04 mm" in err and "25.2 mm" in err
     assert not (tmp_path / "o").exists()
     code = main(["plan", str(CONFIG_DIR / "exercises" / "paper_eq24.yaml"), "--limit",
                  "ankle_misalignment_max=20", "--out", str(tmp_path / "o")])
