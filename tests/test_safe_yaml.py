@@ -82,19 +82,19 @@ def test_an_alias_bomb_is_answered_at_once() -> None:
     lines = ["a: &a [" + ", ".join(["lol"] * 10) + "]"]
     for prev, name in zip("abcdefghi", "bcdefghij", strict=True):
         lines.append(f"{name}: &{name} [" + ", ".join([f"*{prev}"] * 10) + "]")
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     with pytest.raises(ConfigError, match="anchors"):
         load_yaml_text("\n".join(lines) + "\n", "bomb.yaml")
-    assert time.perf_counter() - t0 < 0.1
+    assert time.process_time() - t0 < 0.1
 
 
 @pytest.mark.parametrize("opening, closing", [("[", "]"), ("{a: ", "}")])
 def test_deep_nesting_is_answered_quickly_in_one_line(opening: str, closing: str) -> None:
     text = "a: " + opening * 20000 + ("1" if closing == "}" else "") + closing * 20000 + "\n"
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU time: the answer is cheap whatever else runs
     with pytest.raises(ConfigError, match="nested deeper than 50 levels") as info:
         load_yaml_text(text, "deep.yaml")
-    assert time.perf_counter() - t0 < 1.0 and "\n" not in str(info.value)
+    assert time.process_time() - t0 < 1.0 and "\n" not in str(info.value)
     fifty = "a: " + "[" * 49 + "]" * 49 + "\n"  # 50 levels with the top mapping: accepted
     assert load_yaml_text(fifty, "ok.yaml")["a"] is not None
 
