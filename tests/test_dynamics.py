@@ -408,8 +408,9 @@ def test_compiled_cache_is_reused(robot, tmp_path, monkeypatch):
     assert cache_dir() == tmp_path
     first = compiled_functions(robot.model, rebuild=True)
     assert first is not None
-    libs = sorted(tmp_path.iterdir())
-    assert len(libs) == 1 and libs[0].suffix == ".so"
+    files = sorted(tmp_path.iterdir())
+    libs = [p for p in files if p.suffix == ".so"]
+    assert len(libs) == 1 and [p.name for p in files] == [libs[0].name, libs[0].name + ".json"]
     before = libs[0].stat().st_mtime_ns
 
     def no_compiler(*args, **kwargs):
@@ -419,7 +420,7 @@ def test_compiled_cache_is_reused(robot, tmp_path, monkeypatch):
     monkeypatch.setattr(ca, "CodeGenerator", no_compiler)
     again = compiled_functions(robot.model)
     assert again is not None and set(again) == set(COMPILED)
-    assert sorted(tmp_path.iterdir()) == libs and libs[0].stat().st_mtime_ns == before
+    assert sorted(tmp_path.iterdir()) == files and libs[0].stat().st_mtime_ns == before
     q = random_poses(np.random.default_rng(1), 5)
     np.testing.assert_allclose(again["kinematics"](q)[3], robot.inverse_kinematics(*q.T).H,
                                rtol=1e-13)
