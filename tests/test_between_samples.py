@@ -1,8 +1,8 @@
 """The forces between the dense check's samples where the patient's wrench varies in time.
 
 References are independent of :mod:`prs3opt.between_samples` and of its tapes: the plan's
-trajectory sampled by brute force (up to 6e4 points about a spike or a peak) with the robot's inverse
-dynamics on CasADi's virtual machine (``compiled=False``).
+trajectory sampled by brute force (up to 6e4 points about a spike or a peak) with the
+robot's inverse dynamics on CasADi's virtual machine (``compiled=False``).
 """
 
 from __future__ import annotations
