@@ -5,16 +5,18 @@ scale (piecewise cubics), but a patient wrench written as an expression of time 
 ``300*exp(-((t - 0.7005)/3e-5)**2)`` is a spike of a tenth of a millisecond that no sample of
 a 1 kHz grid sees. This module bounds the forces between the samples:
 
-1. **Screen.** Over every step [t_k, t_k+1] of the grid the wrench's components are enclosed
-   by interval arithmetic (:meth:`Tape.enclose <prs3opt.model.tape.Tape.enclose>` on the load
-   Function). A step where a component's enclosure leaves the range of its two samples by
-   more than rounding is a candidate; elsewhere each component stays between its samples and
-   the force is judged as sampled, like every smooth quantity of the check.
-2. **Bound.** The forces are affine in the wrench (the point of application is fixed):
-   F = F0(q, dq, ddq) + B(q, dq, ddq) w, with B = dF/dw exact from the symbolic model. On a
-   candidate step [a, b], from either end s: F_j <= F_j(s) + sum_i max(B_ji (lo_i - w_i(s)),
-   B_ji (hi_i - w_i(s))) with [lo, hi] the wrench's enclosure over [a, b] (and the smallest
-   value likewise); the motion's state is that of the end, as everywhere in the check.
+1. **Bound.** The forces are affine in the wrench (the point of application is fixed):
+   F = F0(q, dq, ddq) + B(q, dq, ddq) w, with B = dF/dw exact from the symbolic model
+   (``Robot.tape("load_sensitivity")``). Over a step [a, b] the wrench's components are
+   enclosed by interval arithmetic (:meth:`Tape.enclose <prs3opt.model.tape.Tape.enclose>`
+   on the load Function), [lo, hi], and from either end s: F_j <= F_j(s) +
+   sum_i max(B_ji (lo_i - w_i(s)), B_ji (hi_i - w_i(s))), the smallest value likewise; the
+   motion's state is that of the end, as everywhere in the check (it is smooth on the
+   grid's scale, the wrench need not be).
+2. **Screen.** Only the steps whose force may pass the largest force of the grid (or fall
+   below its smallest) by more than :data:`RESOLUTION` can change the check:
+   F_j(s) + sum_i |B_ji(s)| (hi_i - lo_i), from either end, is at least the bound of 1, so
+   the steps it keeps within that are left as sampled.
 3. **Refine** (branch and bound). A step whose bound passes the largest force sampled so
    far (or, for the smallest, falls below the smallest) by more than :data:`RESOLUTION` is
    halved: the plan is sampled exactly at the midpoint (the trajectory's own cubics), its
@@ -52,8 +54,6 @@ RESOLUTION = 1e-4
 MAX_DEPTH = 20
 #: New samples the refinement may take in all (beyond it, the bounds found so far stand).
 FINE_BUDGET = 200_000
-#: Relative excess of an enclosure over its samples' range that counts as rounding.
-_ROUNDING = 1e-12
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ class FineForces:
     samples : int
         New samples taken by the refinement.
     candidates : int
-        Grid steps where the wrench leaves its samples' range.
+        Grid steps whose force may pass the grid's extremes (the screen).
     """
 
     t: np.ndarray
@@ -131,31 +131,45 @@ def _bounds(p: _Points, ia: np.ndarray, ib: np.ndarray) -> tuple[np.ndarray, np.
     return up, low
 
 
-def _candidates(load_tape: Tape, t: np.ndarray) -> np.ndarray:
-    """Indices k of the grid steps [t_k, t_k+1] where a component of the load's time part
-    leaves the range of its two samples (interval enclosure)."""
+def _spread(b: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """sum_i |B_ji| width_i, (K, 3), with 0 * inf = 0 (an entry no force depends on)."""
+    with np.errstate(invalid="ignore"):
+        terms = np.abs(b) * width[:, None, :]
+    return np.where(b == 0.0, 0.0, terms).sum(axis=2)
+
+
+def _candidates(robot, load_tape: Tape, d: DenseTrajectory) -> np.ndarray:
+    """Indices k of the grid steps [t_k, t_k+1] whose force may pass the grid's largest
+    (or smallest) force by more than :data:`RESOLUTION`: from either end s,
+    F_j(s) + sum_i |B_ji(s)| (hi_i - lo_i) with [lo, hi] the enclosure of the load's time
+    part over the step (a superset of the steps :func:`_bounds` can find beyond it)."""
     zero = np.zeros(3)
-    w = load_tape(t[:, None], zero, zero)[0]
+    t = d.t
+    lv = load_tape(t[:, None], d.q, d.dq)[0]
+    b = robot.tape("load_sensitivity")(d.q, d.dq, d.ddq, lv)[0]
+    b = b.reshape(-1, lv.shape[1], 3).transpose(0, 2, 1)
     (lo,), (hi,) = load_tape.enclose([t[:-1, None], zero, zero], [t[1:, None], zero, zero])
-    top, bottom = np.maximum(w[:-1], w[1:]), np.minimum(w[:-1], w[1:])
-    slack = _ROUNDING * (1.0 + np.abs(w[:-1]) + np.abs(w[1:]))
-    out = (hi > top + slack) | (lo < bottom - slack)
+    width = np.where(np.isnan(hi - lo), np.inf, hi - lo)
+    up = np.maximum(d.F[:-1] + _spread(b[:-1], width), d.F[1:] + _spread(b[1:], width))
+    low = np.minimum(d.F[:-1] - _spread(b[:-1], width), d.F[1:] - _spread(b[1:], width))
+    top, bottom = d.F.max(axis=0), d.F.min(axis=0)
+    out = ~(up <= top + RESOLUTION) | ~(low >= bottom - RESOLUTION)
     return np.flatnonzero(out.any(axis=1))
 
 
 def fine_forces(problem: OcpProblem, trajectory, d: DenseTrajectory) -> FineForces | None:
     """Bound the forces between the dense samples ``d`` of ``trajectory`` where the patient's
     wrench varies faster than the grid (module docstring); None without a time-varying wrench
-    or without a grid step where it leaves its samples' range."""
+    or without a grid step whose force may pass the grid's extremes."""
     load = problem.load
     if load.wrench is None or all(not isinstance(e, str) for key in ("force", "moment")
                                   for e in getattr(load.wrench, key)):
         return None
     load_tape = Tape(load.function())
-    k = _candidates(load_tape, d.t)
+    robot = problem.robot
+    k = _candidates(robot, load_tape, d)
     if k.size == 0:
         return None
-    robot = problem.robot
     p = _Points(robot, load_tape)
     ends = np.unique(np.concatenate([k, k + 1]))
     index = p.add(d.t[ends], d.q[ends], d.dq[ends], d.ddq[ends])

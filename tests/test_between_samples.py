@@ -21,9 +21,10 @@ import yaml
 from prs3opt.between_samples import RESOLUTION, between_samples_margins, fine_forces
 from prs3opt.config import Wrench
 from prs3opt.exceptions import VerificationError
+from prs3opt.limits import Margin, margin_of
 from prs3opt.model.robot import load_robot
 from prs3opt.outputs import report_json
-from prs3opt.plan import plan_exercise
+from prs3opt.plan import LOAD_BACKOFF_MAX, plan_exercise, raised_backoff
 from prs3opt.verify import sample_dense, verify
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -184,3 +185,22 @@ def test_report_json_has_the_between_samples_margins(smooth_plan):
     keys = {k for k in report["margins"] if "between_samples" in k}
     assert keys == {f"force_{e}_between_samples_{j}" for e in ("max", "min") for j in (1, 2, 3)}
     assert all(report["margins"][k]["bound"] in (250.0, -250.0) for k in keys)
+
+
+def test_backoff_covers_small_peaks_and_refuses_large_ones(smooth_plan):
+    problem = smooth_plan.problem
+
+    def passed(excess: float) -> Margin:
+        return margin_of("force_max_between_samples_2", [250.0 + excess], 250.0, [1.0])
+
+    small = raised_backoff(problem, [passed(0.5)], "dense", 1)
+    assert small is not None
+    assert small[0]["force_max"] == pytest.approx(problem.backoff_of("force_max")
+                                                  + 2 * 0.5 / 250.0)
+    assert small[1][0]["name"] == "force_max_between_samples_2"
+    limit = LOAD_BACKOFF_MAX * 250.0 / 2  # the largest excess the back-off may cover
+    assert raised_backoff(problem, [passed(0.99 * limit)], "dense", 1) is not None
+    assert raised_backoff(problem, [passed(1.01 * limit)], "dense", 1) is None
+    # the same excess on the grid itself is backed off as ever
+    grid = margin_of("force_max_2", [250.0 + 1.01 * limit], 250.0, [1.0])
+    assert raised_backoff(problem, [grid], "dense", 1) is not None

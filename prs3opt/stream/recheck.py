@@ -121,9 +121,10 @@ def _platform_motion(robot: Robot, q: np.ndarray, dH: np.ndarray, ddH: np.ndarra
     """dq = J^-1 dH and ddq = J^-1 (ddH - dJ dq); returns dq, ddq and omega (rad/s)."""
     jac = robot.jacobian(q[:, 0], q[:, 1], q[:, 2])
     dq = np.linalg.solve(jac, dH[:, :, None])[:, :, 0]
-    zero = robot.slider_motion(q, dq, np.zeros_like(q))
-    ddq = np.linalg.solve(jac, (ddH - zero.ddH)[:, :, None])[:, :, 0]
-    return dq, ddq, zero.omega
+    zero = np.zeros_like(q)
+    _h, _dh, ddh0, _dddh, omega = robot.tape("derivatives")(q, dq, zero, zero)
+    ddq = np.linalg.solve(jac, (ddH - ddh0)[:, :, None])[:, :, 0]
+    return dq, ddq, omega
 
 
 def recheck_stream(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
@@ -200,7 +201,9 @@ def recheck_stream(robot: Robot, t: np.ndarray, H: np.ndarray, dH: np.ndarray,
     if "platform_speed" in bounds:
         margins.append(margin_of("platform_speed", np.linalg.norm(omega, axis=1),
                                  bounds["platform_speed"], t))
-    force = robot.inverse_dynamics(q, dq, ddq, load=load, t=t)
+    # the model's own tapes, not the compiled libraries the planner used (docs/model.md)
+    lv = robot.load_vectors(load, q.shape[0], t, q, dq)
+    force = robot.tape("inverse_dynamics")(q, dq, ddq, lv)[0]
     margins += _force_margins(t, force, bounds)
     drive = robot.config.drive
     thrust = drive_thrust(drive, force, dH, ddH)  # prs3opt.drive: F + m_r ddH + friction
