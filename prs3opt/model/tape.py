@@ -28,7 +28,7 @@ import numpy as np
 __all__ = ["Tape", "TapeError", "SAMPLES_PER_BLOCK"]
 
 #: Samples evaluated at once (the work vector holds sz_w arrays of this length).
-SAMPLES_PER_BLOCK = 32768
+SAMPLES_PER_BLOCK = 8192
 
 _PI = np.pi
 _HALF_PI = 0.5 * np.pi
@@ -38,22 +38,25 @@ class TapeError(ValueError):
     """A Function the tape cannot run (not an SXFunction, or an operation it does not know)."""
 
 
-def _pow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        return np.power(a, b)
-
-
-_UNARY: dict[int, Callable[[np.ndarray], np.ndarray]] = {
+#: The NumPy ufunc of each operation (values): ``f(inputs..., out=...)``.
+_UNARY: dict[int, Callable[..., np.ndarray]] = {
     ca.OP_NEG: np.negative, ca.OP_SQ: np.square, ca.OP_SQRT: np.sqrt, ca.OP_SIN: np.sin,
     ca.OP_COS: np.cos, ca.OP_TAN: np.tan, ca.OP_ASIN: np.arcsin, ca.OP_ACOS: np.arccos,
     ca.OP_ATAN: np.arctan, ca.OP_EXP: np.exp, ca.OP_LOG: np.log, ca.OP_FABS: np.abs,
-    ca.OP_TANH: np.tanh, ca.OP_TWICE: lambda a: 2.0 * a, ca.OP_INV: lambda a: 1.0 / a,
+    ca.OP_TANH: np.tanh,
+    ca.OP_TWICE: lambda a, out: np.multiply(a, 2.0, out=out),
+    ca.OP_INV: lambda a, out: np.divide(1.0, a, out=out),
 }
-_BINARY: dict[int, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
+_BINARY: dict[int, Callable[..., np.ndarray]] = {
     ca.OP_ADD: np.add, ca.OP_SUB: np.subtract, ca.OP_MUL: np.multiply, ca.OP_DIV: np.divide,
-    ca.OP_FMIN: np.fmin, ca.OP_FMAX: np.fmax, ca.OP_ATAN2: np.arctan2, ca.OP_POW: _pow,
-    ca.OP_CONSTPOW: _pow,
+    ca.OP_FMIN: np.fmin, ca.OP_FMAX: np.fmax, ca.OP_ATAN2: np.arctan2, ca.OP_POW: np.power,
+    ca.OP_CONSTPOW: np.power,
 }
+
+
+def _pow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        return np.power(a, b)
 
 
 class Tape:
@@ -133,20 +136,19 @@ class Tape:
         return outs
 
     def _run(self, inputs: list[np.ndarray], outs: list[np.ndarray], n: int) -> None:
-        w: list[np.ndarray] = [np.empty(0)] * max(self.n_work, 1)
+        w = np.empty((max(self.n_work, 1), n))  # the work vector, one row per slot
         with np.errstate(all="ignore"):
             for op, dst, arg in self.code:
                 if op == ca.OP_CONST:
-                    w[dst] = np.full(n, arg[0])
+                    w[dst].fill(arg[0])
                 elif op == ca.OP_INPUT:
-                    col = inputs[arg[0]][:, arg[1]]
-                    w[dst] = np.broadcast_to(col, (n,)) if col.shape[0] == 1 else col
+                    w[dst] = inputs[arg[0]][:, arg[1]]
                 elif op == ca.OP_OUTPUT:
                     outs[arg[0]][:, arg[1]] = w[dst]
                 elif len(arg) == 1:
-                    w[dst] = _UNARY[op](w[arg[0]])
+                    _UNARY[op](w[arg[0]], out=w[dst])
                 else:
-                    w[dst] = _BINARY[op](w[arg[0]], w[arg[1]])
+                    _BINARY[op](w[arg[0]], w[arg[1]], out=w[dst])
 
     def enclose(self, lower: list[np.ndarray], upper: list[np.ndarray]
                 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
