@@ -218,8 +218,6 @@ def trusted_library(library: Path, identity: Mapping[str, str], build: Callable[
         finally:
             if path != library:
                 path.unlink(missing_ok=True)
-    if existed:
-        print(f"rebuilt cached library {name}: {reason}", flush=True)
     path = library
     try:
         _remove(library)
@@ -227,9 +225,7 @@ def trusted_library(library: Path, identity: Mapping[str, str], build: Callable[
         with tempfile.TemporaryDirectory(dir=library.parent) as tmp:
             target = Path(tmp) / name
             if not build(target):
-                _record(name, "failed",
-                        f"{reason}; the compiler failed: the virtual machine is used")
-                return None
+                return _failed(name, existed, reason, "the compiler failed")
             os.replace(target, library)
         _write_manifest(library, identity)
         path = _fresh_copy(library) if str(library) in _OPENED else library
@@ -241,13 +237,22 @@ def trusted_library(library: Path, identity: Mapping[str, str], build: Callable[
     finally:
         if path != library:
             path.unlink(missing_ok=True)
-    status = "rebuilt" if existed else "built"
     if bad is not None:
-        _record(name, "failed", f"{reason}; then {bad}: the virtual machine is used")
-        return None
-    _record(name, status, reason if existed else "")
+        return _failed(name, existed, reason, bad)
+    if existed:
+        print(f"rebuilt cached library {name}: {reason}", flush=True)
+    _record(name, "rebuilt" if existed else "built", reason if existed else "")
     _TRUSTED[memo] = obj
     return obj
+
+
+def _failed(name: str, existed: bool, reason: str, what: str) -> None:
+    """Record (and, for a library that was in the cache, say) that a library is not used."""
+    why = f"{reason}; rebuilding it failed: {what}" if existed else what
+    if existed:
+        print(f"cached library {name} not used: {why}; the virtual machine is used",
+              flush=True)
+    _record(name, "failed", f"{why}; the virtual machine is used")
 
 
 def _random_inputs(fun: ca.Function, rng: np.random.Generator) -> list[np.ndarray]:
