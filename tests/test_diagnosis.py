@@ -251,3 +251,31 @@ def test_an_ipopt_failure_names_the_active_limits(robot) -> None:
                        ) as err:
         plan_exercise(ex, robot=robot)
     assert err.value.limit == "solver" and "platform_speed" in err.value.details["active"]
+
+
+def test_session_exercise_item_gets_an_amplitude_in_percent(tmp_path) -> None:
+    # an engineer's exercise item in dorsiflexion (beta < 0) beyond 0.8 x 20 deg = 16 deg
+    body = {"type": "sequence", "parts": [
+        {"type": "ramp", "duration": 1.0, "to": [0.0, 0.0, -0.3]},
+        {"type": "ramp", "duration": 1.0, "to": [0.0, 0.0, 0.0]}]}
+
+    def session(scale: float) -> dict:
+        ref = PlanningExercise.model_validate({"reference": body}).reference
+        item = {"name": "dip", "robot": "paper", "mode": "shaped",
+                "reference": scale_reference(ref, scale, (0.0, 0.0, 0.0)).model_dump()}
+        return {"name": "left", "patient": _left_patient(tmp_path), "rest_start_s": 0.5,
+                "rest_end_s": 0.5, "intervals": 30, "items": [{"exercise": item}]}
+
+    with pytest.raises(InfeasiblePlan) as err:
+        plan_session(session_from_dict(session(1.0), file="s.yaml"), progress=False)
+    text = str(err.value)
+    assert text.startswith("s.yaml: items[0] (dip, repetition 1 of 1, amplitude 100 %):"
+                           " range_of_motion_beta_min: the exercise reaches 17.19 deg of"
+                           " dorsiflexion"), text
+    assert "(left foot)" in text and "working limit of 16.00 deg in dorsiflexion" in text
+    name, op, value = parse(err.value.suggestions[0])
+    assert (name, op) == ("items[0].amplitude", "<=")
+    assert value == pytest.approx(0.8 * math.radians(20) / 0.3, abs=2.5e-3)
+    plan_session(session_from_dict(session(value), file="s.yaml"), progress=False)
+    with pytest.raises(InfeasiblePlan, match="range_of_motion_beta_min"):
+        plan_session(session_from_dict(session(1.02 * value), file="s.yaml"), progress=False)

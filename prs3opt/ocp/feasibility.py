@@ -242,16 +242,16 @@ def infeasible(found: list[Requirement], side: str = "right") -> InfeasiblePlan:
     """The error naming every requirement in ``found`` (the first is ``err.limit``)."""
     first = found[0]
     suggestions = [r.suggestion for r in found if r.suggestion]
-    scales = [r.amplitude for r in found if not r.suggestion and r.limit not in _SPEEDS]
+    only = [r for r in found if not r.suggestion and r.limit not in _SPEEDS]
+    stuck = [r.limit for r in only if r.amplitude is None or r.amplitude <= 0]
     amplitude = None
-    if scales:
-        amplitude = min((s for s in scales if s is not None), default=None)
-        if amplitude is not None and amplitude > 0:
-            suggestions.append(phrase("amplitude", "<=", amplitude * (1 - SUGGESTION_MARGIN),
-                                      "%"))
+    if only and not stuck:
+        amplitude = min(float(r.amplitude) for r in only if r.amplitude is not None)
+        suggestions.append(phrase("amplitude", "<=", amplitude * (1 - SUGGESTION_MARGIN), "%"))
     texts = [_describe(r, side) for r in found]
-    if scales and (amplitude is None or amplitude <= 0):
-        texts.append("no amplitude of this exercise fits: it fails at its start pose")
+    if stuck:
+        texts.append(f"no amplitude of this exercise fits: {', '.join(stuck)} fails at its"
+                     " start pose")
     fix = f"; to plan: {', '.join(suggestions)}" if suggestions else ""
     return InfeasiblePlan(
         "; ".join(texts) + fix, limit=first.limit, required=first.required,
@@ -430,8 +430,8 @@ def _static_forces(problem: OcpProblem, t: np.ndarray, q: np.ndarray,
     out = []
     for key, bound, hw in (("force_max", hi, hw_hi), ("force_min", lo, hw_lo)):
         s = spec(key)
-        what = (f"holding the pose at rest (gravity, the patient's load and the ankle's"
-                f" stiffness) needs a {'pushing' if s.upper else 'pulling'} force")
+        what = ("holding the pose at rest (gravity, the patient's load and the ankle's"
+                f" stiffness) needs a force {'above' if s.upper else 'below'} {key}")
 
         def ok(qs: np.ndarray, key: str = key, bound: np.ndarray = bound) -> bool:
             tt = np.zeros(qs.shape[0]) if qs.shape[0] == 1 else np.linspace(
