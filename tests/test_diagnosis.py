@@ -106,8 +106,10 @@ def test_force_suggestion_plans_and_two_percent_less_does_not(robot) -> None:
     # the whole reference's peak, not the first crossing: at the held end pose
     assert err.details["time"] == pytest.approx(1.0, abs=0.51)
     plan = plan_exercise(exercise(ref, {"force_max": value}), robot=robot)
-    assert max(m.value for k, m in plan.verification.margins.items()
-               if k.startswith("force_max")) <= value * (1 + 1e-9)
+    peak = max(m.value for k, m in plan.verification.margins.items()
+               if k.startswith("force_max"))
+    # the dense check's own forces: the plan holds the end pose, where the need peaks
+    assert err.required * (1 - 1e-4) <= peak <= value * (1 + 1e-9)
     refused(exercise(ref, {"force_max": wrong_side(op, value)}), robot, "force_max")
 
 
@@ -166,7 +168,9 @@ def test_stroke_suggestion_plans_and_two_percent_higher_does_not(robot) -> None:
     name, op, value = parse(err.suggestions[0])
     assert (name, op) == ("stroke_min", "<=") and value <= err.required < 0.15
     plan = plan_exercise(exercise(ref, {"stroke_min": value}), robot=robot)
-    assert plan.verification.margins["stroke_min"].margin >= 0
+    lowest = plan.verification.margins["stroke_min"]
+    assert lowest.margin >= 0
+    assert lowest.value == pytest.approx(err.required, abs=1e-6)  # the held pose, densely
     refused(exercise(ref, {"stroke_min": wrong_side(op, value)}), robot, "stroke_min")
 
 
@@ -176,7 +180,9 @@ def test_workspace_limit_suggestion_plans_and_two_percent_less_does_not(robot) -
     err = refused(exercise(ref, {"spherical_cone": 0.5}), robot, "spherical_cone")
     name, op, value = parse(err.suggestions[0])
     assert (name, op) == ("spherical_cone", ">=") and value >= err.required > 0.5
-    plan_exercise(exercise(ref, {"spherical_cone": value}), robot=robot)
+    plan = plan_exercise(exercise(ref, {"spherical_cone": value}), robot=robot)
+    cone = plan.verification.margins["spherical_cone"]
+    assert cone.value == pytest.approx(err.required, abs=1e-6) and cone.margin >= 0
     refused(exercise(ref, {"spherical_cone": wrong_side(op, value)}), robot, "spherical_cone")
 
 
