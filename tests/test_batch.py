@@ -50,6 +50,11 @@ def test_one_failure_is_reported_and_the_rest_go_on(folder, tmp_path) -> None:
     assert [r["name"] for r in rows] == ["broken", "quick", "weak"]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ok"] == 1 and summary["failed"] == 2 and summary["jobs"] == 3
+    # the diagnosis travels with the record: the limit, its requirement (N) and the phrase
+    weak = next(r for r in summary["records"] if r["name"] == "weak")["diagnosis"]
+    assert weak["limit"] == "force_max" and 30.0 < weak["required"] < 40.0
+    assert weak["suggestions"][0].startswith("force_max >= ")
+    assert f"to plan: {weak['suggestions'][0]}" in status["weak"]["message"]
     # the batch folder is replaced as a whole: a job of an earlier batch leaves no folder
     again = tmp_path / "again.yaml"
     again.write_text(yaml.safe_dump({**QUICK, "name": "again"}))
