@@ -40,6 +40,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -80,9 +81,16 @@ from prs3opt.model.ankle import ankle_report, ankle_target
 from prs3opt.model.load import Load
 from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, time_invariant_load
-from prs3opt.ocp.feasibility import SUGGESTION_MARGIN, phrase
+from prs3opt.ocp.feasibility import SPEED_GRID_MARGIN, SUGGESTION_MARGIN, diagnose, phrase
 from prs3opt.pipeline import stream_for
-from prs3opt.plan import Plan, dense_dataframe, plan_exercise, raised_backoff, solve_within_limits
+from prs3opt.plan import (
+    Plan,
+    build_problem,
+    dense_dataframe,
+    plan_exercise,
+    raised_backoff,
+    solve_within_limits,
+)
 from prs3opt.progress import phase, scope, steps
 from prs3opt.session_config import (
     MOVEMENTS,
@@ -453,7 +461,8 @@ def _item_exercise(session: SessionConfig, k: int, item: SessionItem, patient: P
 
 
 def item_infeasible(session: SessionConfig, k: int, scales: list[float], scale: float,
-                    exc: InfeasiblePlan) -> InfeasiblePlan:
+                    exc: InfeasiblePlan, speed_fits: Callable[[float], bool] | None = None,
+                    intervals: int = 30) -> InfeasiblePlan:
     """An item's diagnosis in the session's words: the item, its repetitions at this
     amplitude, and an amplitude suggestion as the movement's end ranges in degrees
     (``items[0].plantarflexion <= 12.8 deg``) or as percent of the item's amplitude.
@@ -470,6 +479,13 @@ def item_infeasible(session: SessionConfig, k: int, scales: list[float], scale: 
         The amplitude of the repetition that failed.
     exc : InfeasiblePlan
         Its diagnosis (of the repetition's reference, scaled by ``scale``).
+    speed_fits : callable, optional
+        ``speed_fits(v)``: whether the movement at peak speed ``v`` (rad/s) passes the
+        diagnosis' speed check; with it a movement too fast for the speed limits within
+        ``max_stretch`` gets the item's speed that fits (the largest, by bisection, less the
+        speed check's grid allowance), ``items[0].speed <= 12.34 deg/s``, as an alternative.
+    intervals : int
+        The repetition's OCP intervals (the speed check's grid allowance).
     """
     item = session.items[k]
     reps = [i + 1 for i, x in enumerate(scales) if x == scale]
@@ -484,15 +500,57 @@ def item_infeasible(session: SessionConfig, k: int, scales: list[float], scale: 
                             for key, v in item.ranges().items() if v > 0]
         else:
             suggestions.append(phrase(f"items[{k}].amplitude", "<=", fraction, "%"))
+    alternatives = list(exc.details.get("alternatives", []))
+    if speed_fits is not None and exc.limit in ("platform_speed", "slider_velocity") \
+            and item.movement is not None and item.speed:
+        # from half the session's platform speed limit (the movement needs no slowing there
+        # unless its sliders do): lower speeds make long references, slow to check
+        limit = session.speed_limit or float(item.speed)
+        v = _largest(speed_fits, float(item.speed), 0.5 * min(limit, float(item.speed)))
+        if v is not None:
+            grid = SPEED_GRID_MARGIN / max(int(intervals), 1)
+            alternatives.append(phrase(f"items[{k}].speed", "<=", v * (1 - grid), "rad/s"))
     text = str(exc)
     if "; to plan: " in text:
         text = text.rsplit("; to plan: ", 1)[0] + f"; to plan: {', '.join(suggestions)}"
+    if len(alternatives) > len(exc.details.get("alternatives", [])):
+        text += f" (or: {alternatives[-1]})"
     return InfeasiblePlan(
         f"{session.source}: items[{k}] ({item.label()}, {which} of {len(scales)}, amplitude"
         f" {100 * scale:.0f} %): {text}", limit=exc.limit, required=exc.required,
         suggestions=suggestions,
         details={**exc.details, "item": k, "repetitions": reps, "amplitude_percent":
-                 100 * scale})
+                 100 * scale, "alternatives": alternatives})
+
+
+def _largest(fits: Callable[[float], bool], top: float, bottom: float,
+             steps: int = 14) -> float | None:
+    """The largest v in [bottom, top] with ``fits(v)`` (``fits`` true below some value), by
+    bisection on a log scale (to 2^-14 of the ratio); None when ``bottom`` does not fit."""
+    lo, hi = math.log(min(bottom, top)), math.log(top)
+    if not fits(math.exp(lo)):
+        return None
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if fits(math.exp(mid)) else (lo, mid)
+    return math.exp(lo)
+
+
+def _speed_check(session: SessionConfig, k: int, patient: PatientConfig,
+                 ex: PlanningExercise, scale: float, pose0: np.ndarray, robot: Robot
+                 ) -> Callable[[float], bool]:
+    """Whether item ``k``'s movement at a peak speed (rad/s) passes the speed check of the
+    pre-solve diagnosis (its repetition at ``scale``, as planned in ``ex``)."""
+
+    def fits(speed: float) -> bool:
+        item = session.items[k].model_copy(update={"speed": speed})
+        spec = movement_reference(item, patient.side, anatomical=patient.ankle.axes is not None)
+        rex = ex.model_copy(update={"reference": scale_reference(spec, scale, tuple(pose0))})
+        problem = build_problem(rex, robot=robot)[0]
+        return not any(r.limit in ("platform_speed", "slider_velocity")
+                       for r in diagnose(problem, session.rate))
+
+    return fits
 
 
 def _check_budget(session: SessionConfig, items: list[tuple[PlanningExercise, int, float]],
@@ -612,7 +670,8 @@ def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
                 try:
                     plan = plan_exercise(rex, robot=robot)
                 except InfeasiblePlan as exc:
-                    raise item_infeasible(session, k, scales, s, exc) from None
+                    raise item_infeasible(session, k, scales, s, exc, _speed_check(
+                        session, k, patient, rex, s, pose0, robot), n) from None
                 except VerificationError as exc:
                     raise VerificationError(
                         f"{session.source}: items[{k}] ({session.items[k].label()}): {exc}",

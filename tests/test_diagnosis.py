@@ -285,3 +285,24 @@ def test_session_exercise_item_gets_an_amplitude_in_percent(tmp_path) -> None:
     plan_session(session_from_dict(session(value), file="s.yaml"), progress=False)
     with pytest.raises(InfeasiblePlan, match="range_of_motion_beta_min"):
         plan_session(session_from_dict(session(1.02 * value), file="s.yaml"), progress=False)
+
+
+def test_session_movement_too_fast_gets_the_speed_that_fits(tmp_path) -> None:
+    def session(speed: float) -> dict:
+        return {"name": "fast", "patient": "default", "rest_start_s": 0.5, "rest_end_s": 0.5,
+                "speed_limit_deg_s": 5, "intervals": 100,
+                "items": [{"movement": "dorsiflexion_plantarflexion", "dorsiflexion_deg": 8,
+                           "plantarflexion_deg": 12, "speed_deg_s": speed, "hold_s": 0.2}]}
+
+    with pytest.raises(InfeasiblePlan) as err:
+        plan_session(session_from_dict(session(40.0), file="s.yaml"), progress=False)
+    assert err.value.limit == "platform_speed"
+    assert err.value.suggestions[0].startswith("speed_limit >= ")
+    found = [a for a in err.value.details["alternatives"] if a.startswith("items[0].speed")]
+    assert found and f"(or: {found[0]})" in str(err.value)
+    name, op, value = parse(found[0])
+    assert op == "<=" and math.radians(5) < value < math.radians(40)
+    fast = math.degrees(value)
+    plan_session(session_from_dict(session(fast), file="s.yaml"), progress=False)
+    with pytest.raises(InfeasiblePlan, match="platform_speed"):
+        plan_session(session_from_dict(session(1.02 * fast), file="s.yaml"), progress=False)
