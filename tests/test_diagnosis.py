@@ -287,6 +287,7 @@ def test_session_exercise_item_gets_an_amplitude_in_percent(tmp_path) -> None:
         plan_session(session_from_dict(session(1.02 * value), file="s.yaml"), progress=False)
 
 
+@pytest.mark.slow  # about 25 s: three session plans, one of them stretched to the limit
 def test_session_movement_too_fast_gets_the_speed_that_fits(tmp_path) -> None:
     def session(speed: float) -> dict:
         return {"name": "fast", "patient": "default", "rest_start_s": 0.5, "rest_end_s": 0.5,
