@@ -282,7 +282,10 @@ def test_path_modes_refuse_a_path_that_needs_more(patient_file, pivot) -> None:
     assert err.value.limit == "ankle_misalignment_max"
     assert err.value.details["required"] == pytest.approx(need, rel=1e-6)
     assert err.value.details["required_pivot_ankle"] == pytest.approx(need_h, rel=1e-6)
-    suggested = float(str(err.value).split("ankle_misalignment_max >= ")[1].split(" m")[0])
+    phrase = err.value.suggestions[0]  # "ankle_misalignment_max >= 26.04 mm"
+    assert phrase.startswith("ankle_misalignment_max >= ") and phrase.endswith(" mm")
+    suggested = 1e-3 * float(phrase.split()[2])
+    assert need <= suggested <= need * 1.002 + 1e-5
     ok = plan_exercise(_exercise(patient_file, pivot=pivot),
                        limits={"ankle_misalignment_max": suggested})
     assert ok.verification.margins["ankle_misalignment_max"].margin >= 0

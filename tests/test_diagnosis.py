@@ -307,3 +307,22 @@ def test_session_movement_too_fast_gets_the_speed_that_fits(tmp_path) -> None:
     plan_session(session_from_dict(session(fast), file="s.yaml"), progress=False)
     with pytest.raises(InfeasiblePlan, match="platform_speed"):
         plan_session(session_from_dict(session(1.02 * fast), file="s.yaml"), progress=False)
+
+
+def test_a_programme_names_the_session_and_keeps_the_diagnosis(monkeypatch) -> None:
+    import prs3opt.session
+    from prs3opt.programme import plan_programme
+
+    def fails(config, **_):
+        raise InfeasiblePlan("s.yaml: items[0] (...): force_max: ...; to plan: force_max >="
+                             " 40.0 N", limit="force_max", required=39.9,
+                             suggestions=["force_max >= 40.0 N"], details={"item": 0})
+
+    monkeypatch.setattr(prs3opt.session, "plan_session", fails)
+    with pytest.raises(InfeasiblePlan) as err:
+        plan_programme("three_weeks", which=[4], progress=False)
+    assert re.match(r"\S*three_weeks.yaml: session 5 \(week 2, session 2\): s.yaml: items\[0\]",
+                    str(err.value)), str(err.value)
+    assert (err.value.limit, err.value.required, err.value.suggestions) == (
+        "force_max", 39.9, ["force_max >= 40.0 N"])
+    assert err.value.details == {"item": 0, "session": 4}
