@@ -384,7 +384,7 @@ def test_cli_refuses_in_one_line_with_what_the_path_needs(tmp_path, capsys) -> N
                  "--limit", "ankle_misalignment_max=0.02", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err.strip()
     assert code == 3 and len(err.splitlines()) == 1
-    assert "ankle_misalignment_max >= 0.02602 m" in err and "25.2 mm" in err
+    assert err.endswith("; to plan: ankle_misalignment_max >= 26.04 mm") and "25.2 mm" in err
     assert not (tmp_path / "o").exists()
     code = main(["plan", str(CONFIG_DIR / "exercises" / "paper_eq24.yaml"), "--limit",
                  "ankle_misalignment_max=20", "--out", str(tmp_path / "o")])

@@ -326,3 +326,16 @@ def test_a_programme_names_the_session_and_keeps_the_diagnosis(monkeypatch) -> N
     assert (err.value.limit, err.value.required, err.value.suggestions) == (
         "force_max", 39.9, ["force_max >= 40.0 N"])
     assert err.value.details == {"item": 0, "session": 4}
+
+
+def test_a_path_at_the_bound_itself_is_not_refused(robot) -> None:
+    # the working limit as written (0.8 x 15 deg of eversion), reached to floating-point
+    # rounding: the diagnosis judges as the dense check does (prs3opt.limits' tolerance)
+    from prs3opt.ocp.feasibility import diagnose
+    from prs3opt.plan import build_problem
+
+    at = -0.8 * math.radians(15)
+    problem = build_problem(exercise(ramp_hold_ramp(at, 0.0)), robot=robot)[0]
+    assert diagnose(problem) == []
+    beyond = build_problem(exercise(ramp_hold_ramp(at * (1 + 1e-6), 0.0)), robot=robot)[0]
+    assert [r.limit for r in diagnose(beyond)] == ["range_of_motion_alpha_min"]

@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from prs3opt.exceptions import InfeasiblePlan
-from prs3opt.limits import spec, tightens
+from prs3opt.limits import RELATIVE_TOLERANCE, spec, tightens
 from prs3opt.ocp.ankle import check_ankle
 from prs3opt.ocp.problem import load_function
 from prs3opt.report_text import rom_direction
@@ -328,18 +328,30 @@ def _limit_fix(problem: OcpProblem, key: str, required: float) -> str:
     return phrase(key, ">=" if s.upper else "<=", value, s.unit)
 
 
+def _met(key: str, values: np.ndarray, bound: Any) -> np.ndarray:
+    """Where a limit is met, element by element: its margin at least minus the tolerance of
+    floating-point rounding (:func:`prs3opt.limits.tolerance`, as the dense check judges);
+    NaN is not met."""
+    s = spec(key)
+    v = np.abs(values) if s.symmetric else np.asarray(values, dtype=float)
+    b = np.broadcast_to(np.asarray(bound, dtype=float), v.shape)
+    mag = np.abs(b)
+    tol = RELATIVE_TOLERANCE * np.maximum(np.where(np.isfinite(mag), mag, 0.0), s.scale)
+    with np.errstate(invalid="ignore"):
+        return s.margin(v, b) >= -tol
+
+
 def _requirement(problem: OcpProblem, key: str, what: str, values: np.ndarray,
                  bound: np.ndarray, t: np.ndarray, q: np.ndarray, idx: np.ndarray,
                  ok: Callable[[np.ndarray], bool], *, fixable: bool = True,
-                 slider: bool = False) -> Requirement | None:
+                 slider: bool = False, scale: bool = True) -> Requirement | None:
     """The requirement of one limit from its values (M,) or (M, 3) at the samples ``idx``
-    of ``t`` and ``q``."""
+    of ``t`` and ``q`` (``scale``: find the amplitude that fits where no limit can)."""
     s = spec(key)
     v = np.abs(values) if s.symmetric else values
     b = np.broadcast_to(np.asarray(bound, dtype=float), v.shape)
-    with np.errstate(invalid="ignore"):
-        m = np.where(np.isnan(v), -np.inf, s.margin(v, b))
-    if (m >= 0).all():
+    met = _met(key, values, bound)
+    if met.all():
         return None
     finite = np.where(np.isnan(v), -np.inf if s.upper else np.inf, v)
     at = np.unravel_index(int(np.argmax(finite) if s.upper else np.argmin(finite)), v.shape)
@@ -348,9 +360,9 @@ def _requirement(problem: OcpProblem, key: str, what: str, values: np.ndarray,
     fix = _limit_fix(problem, key, need) if fixable and np.isfinite(need) else ""
     return Requirement(
         key, need, float(b[at]), float(t[i]), i, tuple(float(x) for x in q[i]),
-        int((m < 0).reshape(m.shape[0], -1).any(axis=1).sum()), what,
+        int((~met).reshape(met.shape[0], -1).any(axis=1).sum()), what,
         slider=int(at[1]) + 1 if slider and v.ndim == 2 else None, suggestion=fix,
-        amplitude=None if fix else _amplitude(ok, q[idx]))
+        amplitude=None if fix or not scale else _amplitude(ok, q[idx]))
 
 
 def _workspace(problem: OcpProblem, t: np.ndarray, q: np.ndarray) -> list[Requirement]:
@@ -367,10 +379,7 @@ def _workspace(problem: OcpProblem, t: np.ndarray, q: np.ndarray) -> list[Requir
             v = v[idx]
 
         def ok(qs: np.ndarray, key: str = key, bound: float = float(bound)) -> bool:
-            w = robot.workspace_values(qs)[key]
-            with np.errstate(invalid="ignore"):
-                m = spec(key).margin(np.abs(w) if spec(key).symmetric else w, bound)
-            return bool((m >= 0).all())
+            return bool(_met(key, robot.workspace_values(qs)[key], bound).all())
 
         r = _requirement(problem, key, _WORDS[key], v, np.asarray(bound, dtype=float), t, q,
                          idx, ok, fixable=key != "reachability")
@@ -390,7 +399,7 @@ def _rom(problem: OcpProblem, t: np.ndarray, q: np.ndarray,
 
             def ok(qs: np.ndarray, key: str = key, col: int = col,
                    bound: float = float(bound)) -> bool:
-                return bool((spec(key).margin(qs[:, col], bound) >= -1e-12).all())
+                return bool(_met(key, qs[:, col], bound).all())
 
             r = _requirement(problem, key, "", q[idx, col], np.asarray(bound), t, q, idx, ok,
                              fixable=False)
@@ -436,15 +445,15 @@ def _static_forces(problem: OcpProblem, t: np.ndarray, q: np.ndarray,
         def ok(qs: np.ndarray, key: str = key, bound: np.ndarray = bound) -> bool:
             tt = np.zeros(qs.shape[0]) if qs.shape[0] == 1 else np.linspace(
                 t[idx[0]], t[idx[-1]], qs.shape[0])
-            return bool((spec(key).margin(forces(tt, qs), bound) >= 0).all())
+            return bool(_met(key, forces(tt, qs), bound).all())
 
         r = _requirement(problem, key, what, force, bound, t, q, idx, ok, fixable=False,
-                         slider=True)
+                         slider=True, scale=False)
         if r is None:
             continue
         # per slider: the need where it passes the bound, else the bound as it is
         peak = force.max(axis=0) if s.upper else force.min(axis=0)
-        beyond = s.margin(peak, bound) < 0
+        beyond = ~_met(key, peak, bound)
         new = np.where(beyond, [_with_margin(key, float(p), s.upper) for p in peak], bound)
         fix = ""
         if tightens(key, tuple(new), tuple(hw)):
