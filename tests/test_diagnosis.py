@@ -106,8 +106,10 @@ def test_force_suggestion_plans_and_two_percent_less_does_not(robot) -> None:
     # the whole reference's peak, not the first crossing: at the held end pose
     assert err.details["time"] == pytest.approx(1.0, abs=0.51)
     plan = plan_exercise(exercise(ref, {"force_max": value}), robot=robot)
-    assert max(m.value for k, m in plan.verification.margins.items()
-               if k.startswith("force_max")) <= value * (1 + 1e-9)
+    peak = max(m.value for k, m in plan.verification.margins.items()
+               if k.startswith("force_max"))
+    # the dense check's own forces: the plan holds the end pose, where the need peaks
+    assert err.required * (1 - 1e-4) <= peak <= value * (1 + 1e-9)
     refused(exercise(ref, {"force_max": wrong_side(op, value)}), robot, "force_max")
 
 
@@ -166,7 +168,9 @@ def test_stroke_suggestion_plans_and_two_percent_higher_does_not(robot) -> None:
     name, op, value = parse(err.suggestions[0])
     assert (name, op) == ("stroke_min", "<=") and value <= err.required < 0.15
     plan = plan_exercise(exercise(ref, {"stroke_min": value}), robot=robot)
-    assert plan.verification.margins["stroke_min"].margin >= 0
+    lowest = plan.verification.margins["stroke_min"]
+    assert lowest.margin >= 0
+    assert lowest.value == pytest.approx(err.required, abs=1e-6)  # the held pose, densely
     refused(exercise(ref, {"stroke_min": wrong_side(op, value)}), robot, "stroke_min")
 
 
@@ -176,7 +180,9 @@ def test_workspace_limit_suggestion_plans_and_two_percent_less_does_not(robot) -
     err = refused(exercise(ref, {"spherical_cone": 0.5}), robot, "spherical_cone")
     name, op, value = parse(err.suggestions[0])
     assert (name, op) == ("spherical_cone", ">=") and value >= err.required > 0.5
-    plan_exercise(exercise(ref, {"spherical_cone": value}), robot=robot)
+    plan = plan_exercise(exercise(ref, {"spherical_cone": value}), robot=robot)
+    cone = plan.verification.margins["spherical_cone"]
+    assert cone.value == pytest.approx(err.required, abs=1e-6) and cone.margin >= 0
     refused(exercise(ref, {"spherical_cone": wrong_side(op, value)}), robot, "spherical_cone")
 
 
@@ -251,3 +257,85 @@ def test_an_ipopt_failure_names_the_active_limits(robot) -> None:
                        ) as err:
         plan_exercise(ex, robot=robot)
     assert err.value.limit == "solver" and "platform_speed" in err.value.details["active"]
+
+
+def test_session_exercise_item_gets_an_amplitude_in_percent(tmp_path) -> None:
+    # an engineer's exercise item in dorsiflexion (beta < 0) beyond 0.8 x 20 deg = 16 deg
+    body = {"type": "sequence", "parts": [
+        {"type": "ramp", "duration": 1.0, "to": [0.0, 0.0, -0.3]},
+        {"type": "ramp", "duration": 1.0, "to": [0.0, 0.0, 0.0]}]}
+
+    def session(scale: float) -> dict:
+        ref = PlanningExercise.model_validate({"reference": body}).reference
+        item = {"name": "dip", "robot": "paper", "mode": "shaped",
+                "reference": scale_reference(ref, scale, (0.0, 0.0, 0.0)).model_dump()}
+        return {"name": "left", "patient": _left_patient(tmp_path), "rest_start_s": 0.5,
+                "rest_end_s": 0.5, "intervals": 30, "items": [{"exercise": item}]}
+
+    with pytest.raises(InfeasiblePlan) as err:
+        plan_session(session_from_dict(session(1.0), file="s.yaml"), progress=False)
+    text = str(err.value)
+    assert text.startswith("s.yaml: items[0] (dip, repetition 1 of 1, amplitude 100 %):"
+                           " range_of_motion_beta_min: the exercise reaches 17.19 deg of"
+                           " dorsiflexion"), text
+    assert "(left foot)" in text and "working limit of 16.00 deg in dorsiflexion" in text
+    name, op, value = parse(err.value.suggestions[0])
+    assert (name, op) == ("items[0].amplitude", "<=")
+    assert value == pytest.approx(0.8 * math.radians(20) / 0.3, abs=2.5e-3)
+    plan_session(session_from_dict(session(value), file="s.yaml"), progress=False)
+    with pytest.raises(InfeasiblePlan, match="range_of_motion_beta_min"):
+        plan_session(session_from_dict(session(1.02 * value), file="s.yaml"), progress=False)
+
+
+@pytest.mark.slow  # about 25 s: three session plans, one of them stretched to the limit
+def test_session_movement_too_fast_gets_the_speed_that_fits(tmp_path) -> None:
+    def session(speed: float) -> dict:
+        return {"name": "fast", "patient": "default", "rest_start_s": 0.5, "rest_end_s": 0.5,
+                "speed_limit_deg_s": 5, "intervals": 100,
+                "items": [{"movement": "dorsiflexion_plantarflexion", "dorsiflexion_deg": 8,
+                           "plantarflexion_deg": 12, "speed_deg_s": speed, "hold_s": 0.2}]}
+
+    with pytest.raises(InfeasiblePlan) as err:
+        plan_session(session_from_dict(session(40.0), file="s.yaml"), progress=False)
+    assert err.value.limit == "platform_speed"
+    assert err.value.suggestions[0].startswith("speed_limit >= ")
+    found = [a for a in err.value.details["alternatives"] if a.startswith("items[0].speed")]
+    assert found and f"(or: {found[0]})" in str(err.value)
+    name, op, value = parse(found[0])
+    assert op == "<=" and math.radians(5) < value < math.radians(40)
+    fast = math.degrees(value)
+    plan_session(session_from_dict(session(fast), file="s.yaml"), progress=False)
+    with pytest.raises(InfeasiblePlan, match="platform_speed"):
+        plan_session(session_from_dict(session(1.02 * fast), file="s.yaml"), progress=False)
+
+
+def test_a_programme_names_the_session_and_keeps_the_diagnosis(monkeypatch) -> None:
+    import prs3opt.session
+    from prs3opt.programme import plan_programme
+
+    def fails(config, **_):
+        raise InfeasiblePlan("s.yaml: items[0] (...): force_max: ...; to plan: force_max >="
+                             " 40.0 N", limit="force_max", required=39.9,
+                             suggestions=["force_max >= 40.0 N"], details={"item": 0})
+
+    monkeypatch.setattr(prs3opt.session, "plan_session", fails)
+    with pytest.raises(InfeasiblePlan) as err:
+        plan_programme("three_weeks", which=[4], progress=False)
+    assert re.match(r"\S*three_weeks.yaml: session 5 \(week 2, session 2\): s.yaml: items\[0\]",
+                    str(err.value)), str(err.value)
+    assert (err.value.limit, err.value.required, err.value.suggestions) == (
+        "force_max", 39.9, ["force_max >= 40.0 N"])
+    assert err.value.details == {"item": 0, "session": 4}
+
+
+def test_a_path_at_the_bound_itself_is_not_refused(robot) -> None:
+    # the working limit as written (0.8 x 15 deg of eversion), reached to floating-point
+    # rounding: the diagnosis judges as the dense check does (prs3opt.limits' tolerance)
+    from prs3opt.ocp.feasibility import diagnose
+    from prs3opt.plan import build_problem
+
+    at = -0.8 * math.radians(15)
+    problem = build_problem(exercise(ramp_hold_ramp(at, 0.0)), robot=robot)[0]
+    assert diagnose(problem) == []
+    beyond = build_problem(exercise(ramp_hold_ramp(at * (1 + 1e-6), 0.0)), robot=robot)[0]
+    assert [r.limit for r in diagnose(beyond)] == ["range_of_motion_alpha_min"]
