@@ -39,6 +39,8 @@ __all__ = [
     "HoldReference",
     "RampReference",
     "SequenceReference",
+    "WindowReference",
+    "window",
     "minimum_jerk",
     "sequence",
     "JUNCTION_TOLERANCE",
@@ -348,3 +350,62 @@ def sequence(parts: Sequence[Reference], *, where: str = "<reference>") -> Refer
     """A single part as is, several as a :class:`SequenceReference`."""
     parts = tuple(parts)
     return parts[0] if len(parts) == 1 else SequenceReference(parts, where=where)
+
+
+@dataclass(frozen=True, eq=False)
+class WindowReference(Reference):
+    """The part of a reference between two of its times, in a local time from 0.
+
+    ``q(t) = base(offset + t)`` for t in [0, duration]: the pieces of the base that overlap
+    the window, clipped and shifted (:meth:`segments`), and the base's height offset
+    (:meth:`height_offset_expression`) likewise. The planner hurries the runs of a schedule
+    one at a time on such windows (:mod:`prs3opt.schedule`).
+
+    Parameters
+    ----------
+    base : Reference
+        The whole reference.
+    offset : float
+        The window's start in the base's time, s.
+    duration : float
+        The window's length, s.
+    """
+
+    base: Reference
+    offset: float
+    duration: float
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.offset and self.duration > 0.0
+                and self.offset + self.duration <= self.base.duration * (1 + 1e-12) + 1e-12):
+            raise ValueError(f"window [{self.offset!r}, {self.offset + self.duration!r}] s is"
+                             f" not within the reference's [0, {self.base.duration!r}] s")
+
+    def expression(self, t: ca.SX) -> ca.SX:  # noqa: D102
+        return self.base.expression(t + self.offset)
+
+    def height_offset_expression(self, t: ca.SX) -> ca.SX:  # noqa: D102
+        return self.base.height_offset_expression(t + self.offset)
+
+    def segments(self) -> tuple[Segment, ...]:
+        """The base's pieces that overlap the window, clipped to it, in local time."""
+        a, b = self.offset, self.offset + self.duration
+        out = []
+        for g in self.base.segments():
+            lo, hi = max(g.start, a), min(g.end, b)
+            if hi - lo > 1e-12 * max(self.duration, 1.0):
+                out.append(Segment(float(lo - a), float(hi - a), g.hold))
+        if not out:
+            return (Segment(0.0, float(self.duration), False),)
+        out[0] = Segment(0.0, out[0].end, out[0].hold)
+        out[-1] = Segment(out[-1].start, float(self.duration), out[-1].hold)
+        return tuple(out)
+
+
+def window(reference: Reference, start: float, end: float) -> WindowReference:
+    """The part of ``reference`` between its times ``start`` and ``end`` (s), in a local
+    time from 0 (:class:`WindowReference`; a window of a window is one window of the base)."""
+    if isinstance(reference, WindowReference):
+        return WindowReference(reference.base, reference.offset + float(start),
+                               float(end) - float(start))
+    return WindowReference(reference, float(start), float(end) - float(start))

@@ -86,6 +86,10 @@ class OcpSolution:
     aux : list of (str, int)
         The blocks' auxiliary variables at the end of ``w``, in order (see
         :func:`aux_layout`; to carry them over).
+    parts : tuple of OcpSolution
+        A plan assembled from several solves (``time_optimal``'s runs,
+        :mod:`prs3opt.schedule`): each run's own solution, in order (to warm start each run
+        from its own); empty for a single solve.
     """
 
     trajectory: JointTrajectory | PathTrajectory
@@ -107,6 +111,7 @@ class OcpSolution:
     segments: list = field(default_factory=list)
     extra: tuple = ()
     aux: list = field(default_factory=list)
+    parts: tuple = ()
 
 
 _CACHE: OrderedDict[str, Built] = OrderedDict()
@@ -291,7 +296,7 @@ MAX_REFINEMENTS = 12
 
 
 def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
-              transcription: Transcription | None = None) -> OcpSolution:
+              transcription: Transcription | None = None, guess: Any = None) -> OcpSolution:
     """Solve the OCP of a problem with IPOPT.
 
     Blocks of path constraints far from their limits at the initial guess are left out of
@@ -311,6 +316,10 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
         grid.
     transcription : Transcription, optional
         Default: the one the options ask for (:func:`transcription_for`).
+    guess : PathTrajectory or JointTrajectory, optional
+        A trajectory to start from when ``warm_start`` is not of the same structure (for
+        ``time_optimal``, the jerk-free profile of the reachability stage,
+        :mod:`prs3opt.schedule`); interpolated onto the NLP's grid.
 
     Returns
     -------
@@ -333,7 +342,7 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
                        if n in warm_start.blocks or near[n] < SCREEN_SOLUTION)
         extra = warm_start.extra
     else:
-        prev = warm_start.trajectory if warm_start else None
+        prev = warm_start.trajectory if warm_start else guess
         w0 = tr.initial_guess(problem, prev)
         blocks = screened_blocks(problem, tr.guess_states(problem, prev))
     built, build_time = built_nlp(problem, tr, blocks, extra)
