@@ -43,6 +43,7 @@ from prs3opt.model.load import Load
 from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, OcpSolution, all_blocks, check_feasibility, solve_ocp
 from prs3opt.progress import phase
+from prs3opt.schedule import departures, solve_time_optimal
 from prs3opt.verify import Verification, verification_error, verify
 
 __all__ = ["Plan", "Backoff", "BACKOFF_ROUNDS", "BACKOFF_SAFETY", "CSV_COLUMNS", "CSV_UNITS",
@@ -264,6 +265,9 @@ class Plan:
             "tracking_deviation": self.deviation(),
             "limits": self.problem.limits.model_dump(),
             **ankle_report(self.problem, d),
+            "schedule": list(s.stats.get("schedule", [])),
+            "departures": departures(self.mode, s.stats.get("schedule", [])),
+            "time_optimal": s.stats.get("time_optimal"),
         }
 
     def csv_text(self) -> str:
@@ -580,7 +584,8 @@ def solve_within_limits(exercise: PlanningExercise, problem: OcpProblem, rate: f
     raised: list[dict[str, Any]] = list(history.raised) if history is not None else []
     solves: list[OcpSolution] = []
     for rnd in range(1, BACKOFF_ROUNDS + 1):
-        solves.append(solve_ocp(problem, warm_start=previous))
+        solver = solve_time_optimal if problem.mode == "time_optimal" else solve_ocp
+        solves.append(solver(problem, warm_start=previous))
         solution = solves[-1]
         phase(f"verifying every limit at {rate / 1e3:g} kHz ({solution.duration:.1f} s of"
               " motion)")

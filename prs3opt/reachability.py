@@ -49,7 +49,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from prs3opt.exceptions import InfeasiblePlan, Prs3Error
-from prs3opt.ocp import OcpProblem, path_coefficients, time_invariant_load
+from prs3opt.limits import nominal_bounds
+from prs3opt.ocp import OcpProblem, backed_off_bounds, path_coefficients, time_invariant_load
 from prs3opt.ocp.transcriptions.junctions import jumps
 
 __all__ = [
@@ -158,6 +159,28 @@ def applicable(problem: OcpProblem) -> bool:
 
 # ====================================================================== rows
 @dataclass(frozen=True)
+class _Bounds:
+    """The bounds the stage imposes: per-slider force bounds (N), slider velocity (m/s) and
+    acceleration (m/s^2) and platform speed (rad/s); inf where a limit is dropped."""
+
+    force_lo: np.ndarray
+    force_hi: np.ndarray
+    velocity: float
+    acceleration: float
+    speed: float
+
+
+def _bounds(problem: OcpProblem, backoff: bool) -> _Bounds:
+    """The limits as written, or backed off as the OCP's (:func:`prs3opt.ocp.backed_off_bounds`)."""
+    b = backed_off_bounds(problem) if backoff else nominal_bounds(problem.limits, problem.rom)
+    return _Bounds(np.asarray(b.get("force_min", (-np.inf,) * 3), dtype=float),
+                   np.asarray(b.get("force_max", (np.inf,) * 3), dtype=float),
+                   float(b.get("slider_velocity", np.inf)),
+                   float(b.get("slider_acceleration", np.inf)),
+                   float(b.get("platform_speed", np.inf)))
+
+
+@dataclass(frozen=True)
 class _Coefficients:
     """Path coefficients of one run at both ends of every grid interval (each (n, 3) or (n,))."""
 
@@ -183,16 +206,15 @@ def _coefficients(problem: OcpProblem, sigma: np.ndarray) -> _Coefficients:
                          w=k[:, 15:18], w2=k[:, 24])
 
 
-def _caps(co: _Coefficients, problem: OcpProblem) -> np.ndarray:
+def _caps(co: _Coefficients, lim: _Bounds) -> np.ndarray:
     """The greatest b each point allows by the slider velocity and platform speed (and
     :data:`B_CAP`): the exact b-only rows v^2 b <= v_max^2, |W|^2 b <= w_max^2."""
-    lim = problem.limits
     cap = np.full(co.w2.shape, B_CAP)
     with np.errstate(divide="ignore"):
-        if lim.slider_velocity is not None:
-            cap = np.minimum(cap, lim.slider_velocity**2 / (co.v**2).max(axis=1))
-        if lim.platform_speed is not None:
-            cap = np.minimum(cap, lim.platform_speed**2 / co.w2)
+        if np.isfinite(lim.velocity):
+            cap = np.minimum(cap, lim.velocity**2 / (co.v**2).max(axis=1))
+        if np.isfinite(lim.speed):
+            cap = np.minimum(cap, lim.speed**2 / co.w2)
     return cap
 
 
@@ -225,12 +247,11 @@ def _damped_rows(ca: np.ndarray, cb: np.ndarray, cs: np.ndarray, r: np.ndarray,
     return row1_b, row1_r, row2_b, row2_r
 
 
-def _point_rows(co: _Coefficients, problem: OcpProblem, b0: np.ndarray, cap: np.ndarray,
+def _point_rows(co: _Coefficients, lim: _Bounds, b0: np.ndarray, cap: np.ndarray,
                 damping: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rows ca a + cb b <= r at n points, (n, k) each: forces (with the damping bound),
     slider accelerations and b <= cap. Rows of a dropped limit have r = inf."""
-    lim = problem.limits
-    lo, hi = (np.asarray(x, dtype=float) for x in lim.force_bounds())
+    lo, hi = lim.force_lo, lim.force_hi
     ca, cb, r, second = [], [], [], []
     for sign, bound in ((1.0, hi), (-1.0, lo)):
         # sign (m a + c b + d sqrt b + g) <= sign bound
@@ -251,7 +272,7 @@ def _point_rows(co: _Coefficients, problem: OcpProblem, b0: np.ndarray, cap: np.
         ca.append(np.where(up, second[0][0], second[1][0]))
         cb.append(np.where(up, second[0][1], second[1][1]))
         r.append(np.where(up, second[0][2], second[1][2]))
-    acc = np.inf if lim.slider_acceleration is None else float(lim.slider_acceleration)
+    acc = lim.acceleration
     for sign in (1.0, -1.0):
         ca.append(sign * co.v)
         cb.append(sign * co.w)
@@ -266,15 +287,21 @@ def _point_rows(co: _Coefficients, problem: OcpProblem, b0: np.ndarray, cap: np.
 
 
 # ====================================================================== the stage LPs
-def _stage_rows(start: tuple, end: tuple, delta: np.ndarray) -> tuple[np.ndarray, ...]:
+def _stage_rows(points: list[tuple[float, tuple]], delta: np.ndarray) -> tuple[np.ndarray, ...]:
     """Every stage's rows P b + Q y <= R in (b, y = b + 2 Delta a), (n, k) each, normalised
-    by max(|P|, |Q|); with b >= 0 and y >= 0."""
+    by max(|P|, |Q|); with b >= 0 and y >= 0.
+
+    ``points`` holds, for each check point of the interval at the fraction ``lam`` of it
+    (0: its start, 1: its end), the rows ``(ca, cb, r)`` of :func:`_point_rows` there: with
+    a = (y - b) / (2 Delta) and the b there (1 - lam) b + lam y, every row stays linear.
+    """
     h = (0.5 / delta)[:, None]
-    (ca0, cb0, r0), (ca1, cb1, r1) = start, end
     n = delta.size
-    p = np.hstack([cb0 - ca0 * h, -ca1 * h, -np.ones((n, 1)), np.zeros((n, 1))])
-    q = np.hstack([ca0 * h, cb1 + ca1 * h, np.zeros((n, 1)), -np.ones((n, 1))])
-    r = np.hstack([r0, r1, np.zeros((n, 2))])
+    ps = [cb * (1.0 - lam) - ca * h for lam, (ca, cb, _r) in points]
+    qs = [cb * lam + ca * h for lam, (ca, cb, _r) in points]
+    p = np.hstack(ps + [-np.ones((n, 1)), np.zeros((n, 1))])
+    q = np.hstack(qs + [np.zeros((n, 1)), -np.ones((n, 1))])
+    r = np.hstack([rows[2] for _lam, rows in points] + [np.zeros((n, 2))])
     scale = np.maximum(np.abs(p), np.abs(q))
     live = np.isfinite(r) & (scale > 0)
     scale = np.where(live, scale, 1.0)
@@ -380,8 +407,8 @@ class _RunResult:
     passes: int
 
 
-def _static_check(problem: OcpProblem, co: _Coefficients, at: np.ndarray) -> None:
-    lo, hi = (np.asarray(x, dtype=float) for x in problem.limits.force_bounds())
+def _static_check(lim: _Bounds, co: _Coefficients, at: np.ndarray) -> None:
+    lo, hi = lim.force_lo, lim.force_hi
     for name, excess, bound in (("force_max", co.g - hi, hi), ("force_min", lo - co.g, lo)):
         bad = np.argwhere(excess >= 0)
         if bad.size:
@@ -394,13 +421,43 @@ def _static_check(problem: OcpProblem, co: _Coefficients, at: np.ndarray) -> Non
                                      "value": float(co.g[i, j]), "bound": float(bound[j])})
 
 
-def _solve_run(problem: OcpProblem, run: Stretch, step: float, max_passes: int
-               ) -> _RunResult:
+def _settle_rows(problem: OcpProblem, sigma: np.ndarray, owner: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows P b + Q y <= R, (n, 1) each, that keep b from falling over an interval that
+    leaves a point where the path stands still (q' = q'' = 0) and from rising over one that
+    arrives at such a point (R = inf elsewhere).
+
+    There the rows bound nothing, and a profile that passes the point fast and slows down
+    over the next interval passes the slider acceleration between the grid points (by
+    about 2.4 times its limit, at every step); with b monotone towards the point, the
+    acceleration's rows at the interval's far end bound it over the whole interval.
+    """
+    eps = _INSIDE * problem.reference.duration
+    # each grid point on the piece of the interval after it (the last on its own)
+    at = np.clip(sigma, sigma[0] + eps, sigma[-1] - eps)
+    _q, q1, q2, _q3 = problem.reference.evaluate(at)
+    still = (np.abs(q1).max(axis=1) <= _REST) & (np.abs(q2).max(axis=1) <= _REST)
+    n = sigma.size - 1
+    p, q, r = np.zeros((n, 1)), np.zeros((n, 1)), np.full((n, 1), np.inf)
+    leave, arrive = still[:-1], still[1:] & ~still[:-1]
+    p[leave, 0], q[leave, 0], r[leave, 0] = 1.0, -1.0, 0.0     # y >= b
+    p[arrive, 0], q[arrive, 0], r[arrive, 0] = -1.0, 1.0, 0.0  # y <= b
+    return p, q, r
+
+
+def _solve_run(problem: OcpProblem, run: Stretch, step: float, max_passes: int,
+               lim: _Bounds, inner: int, settle: bool) -> _RunResult:
     sigma, owner = run_grid(run, step)
     co = _coefficients(problem, sigma)
-    _static_check(problem, co, sigma)
-    cap = _caps(co, problem)
+    _static_check(lim, co, sigma)
+    cap = _caps(co, lim)
     delta = np.diff(sigma)
+    # the interior check points: at the fractions lam of every grid interval
+    lams = np.arange(1, inner + 1) / (inner + 1)
+    co_in = [_coefficients(problem, sigma[:-1] + lam * delta) for lam in lams]
+    for lam, c in zip(lams, co_in, strict=True):
+        _static_check(lim, c, sigma[:-1] + lam * delta)
+    cap_in = [_caps(c, lim) for c in co_in]
     joints = sigma[1:-1][np.diff(owner) != 0]
     stop_at = jumps(problem.reference, joints)[0] if joints.size else np.zeros(0, bool)
     stops = np.zeros(sigma.size, dtype=bool)
@@ -408,16 +465,22 @@ def _solve_run(problem: OcpProblem, run: Stretch, step: float, max_passes: int
     b_start, b_end = _run_ends(problem, run)
     stops[0] |= b_start == 0.0
     stops[-1] |= b_end == 0.0
-    lo, hi = problem.limits.force_bounds()
-    forces = bool(np.isfinite(lo).any() or np.isfinite(hi).any())
+    forces = bool(np.isfinite(lim.force_lo).any() or np.isfinite(lim.force_hi).any())
     damped = forces and bool(np.abs(co.d).max() > 0)
+    extra = _settle_rows(problem, sigma, owner) if settle else ()
 
     def solve(b_ref: np.ndarray | None) -> np.ndarray:
         use = b_ref is not None
         ref = np.zeros(sigma.size) if b_ref is None else b_ref
-        ca, cb, r = _point_rows(co, problem, ref, cap, use)
-        rows0, rows1 = (ca[:-1], cb[:-1], r[:-1]), (ca[1:], cb[1:], r[1:])
-        data = _stage_data(*_stage_rows(rows0, rows1, delta))
+        ca, cb, r = _point_rows(co, lim, ref, cap, use)
+        points = [(0.0, (ca[:-1], cb[:-1], r[:-1])), (1.0, (ca[1:], cb[1:], r[1:]))]
+        for lam, c, cp in zip(lams, co_in, cap_in, strict=True):
+            points.append((float(lam), _point_rows(c, lim, (1 - lam) * ref[:-1] + lam * ref[1:],
+                                                   cp, use)))
+        rows = _stage_rows(points, delta)
+        if settle:
+            rows = tuple(np.hstack([a, b]) for a, b in zip(rows, extra, strict=True))
+        data = _stage_data(*rows)
         return _passes(*data, stops[:-1], b_start, b_end)[0]
 
     b = solve(None)
@@ -551,7 +614,8 @@ def _assemble(parts: list[tuple[Stretch, _RunResult | None]], passes: int,
 
 
 def reachability_profile(problem: OcpProblem, *, step: float = DEFAULT_STEP,
-                         max_passes: int = MAX_PASSES) -> Profile:
+                         max_passes: int = MAX_PASSES, backoff: bool = False,
+                         inner: int = 0, settle: bool = False) -> Profile:
     """The jerk-free time-optimal schedule of a path-mode problem (TOPP-RA).
 
     Parameters
@@ -565,6 +629,19 @@ def reachability_profile(problem: OcpProblem, *, step: float = DEFAULT_STEP,
         at least 2 grid intervals).
     max_passes : int
         Largest number of passes of the ankle-damping bound.
+    backoff : bool
+        Impose the bounds backed off as the OCP does (:func:`prs3opt.ocp.backed_off_bounds`,
+        the problem's ``backoff``: for a profile that is a plan) instead of as written (for
+        the jerk-free bound).
+    inner : int
+        Check points inside every grid interval, at its fractions 1 / (inner + 1), ...
+        (the limits are then imposed there too, with the interval's constant acceleration:
+        next to a point where the path stands still they would otherwise pass far beyond
+        their bounds between the grid points).
+    settle : bool
+        Keep b from falling over an interval that leaves a point where the path stands
+        still, and from rising over one that arrives at one (:func:`_settle_rows`: for a
+        profile that is a plan; the bound leaves it out).
 
     Returns
     -------
@@ -584,19 +661,22 @@ def reachability_profile(problem: OcpProblem, *, step: float = DEFAULT_STEP,
         raise ValueError(f"step must be a positive number of seconds, got {step!r}")
     if max_passes < 1:
         raise ValueError(f"max_passes must be at least 1, got {max_passes!r}")
+    if inner < 0:
+        raise ValueError(f"inner must be at least 0, got {inner!r}")
     if not applicable(problem):
         raise ReachabilityUnavailable(
             "the patient's wrench depends on time: a path parametrisation cannot include a"
             " load that depends on when a pose is passed, so the reachability stage does not"
             " apply (plan with the NLP alone)")
     start = time.perf_counter()
+    lim = _bounds(problem, backoff)
     parts: list[tuple[Stretch, _RunResult | None]] = []
     passes = 1
     for st in stretches(problem.reference):
         if st.hold:
             parts.append((st, None))
             continue
-        res = _solve_run(problem, st, step, max_passes)
+        res = _solve_run(problem, st, step, max_passes, lim, inner, settle)
         passes = max(passes, res.passes)
         parts.append((st, res))
     return _assemble(parts, passes, time.perf_counter() - start)

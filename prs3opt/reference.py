@@ -387,6 +387,9 @@ class WindowReference(Reference):
     def height_offset_expression(self, t: ca.SX) -> ca.SX:  # noqa: D102
         return self.base.height_offset_expression(t + self.offset)
 
+    def height_offset(self, t: np.ndarray) -> np.ndarray:  # noqa: D102
+        return self.base.height_offset(np.asarray(t, dtype=float) + self.offset)
+
     def segments(self) -> tuple[Segment, ...]:
         """The base's pieces that overlap the window, clipped to it, in local time."""
         a, b = self.offset, self.offset + self.duration

@@ -1,0 +1,323 @@
+"""``time_optimal`` as a schedule: the holds and rests at their prescribed lengths, each run
+of motion between them hurried alone.
+
+The reference is cut into stretches (:func:`prs3opt.reachability.stretches`): holds and
+rests, where the pose stands still, and runs of moving pieces between them. A hold is the
+therapy, not a part of the path to hurry through: it keeps its prescribed duration, with
+the path parameter sigma running at the reference's pace over it (d sigma/dt = 1: the pose
+stands still, so this has no effect on the motion). Only the runs are hurried:
+
+* the reachability stage (TOPP-RA, :func:`prs3opt.reachability.reachability_profile`) gives
+  the jerk-free optimum of every run in milliseconds; at the default step and at twice it
+  (Richardson's extrapolation of the two) it is the certificate's lower bound
+  (:class:`Certificate`);
+* without a slider jerk limit the profile itself is the plan: computed with the bounds
+  backed off as the OCP's and with a check point inside every grid interval, then verified
+  densely like every plan (:func:`prs3opt.plan.solve_within_limits`);
+* with the jerk limit each run is an NLP of its own (:func:`prs3opt.ocp.solve_ocp` on a
+  :class:`~prs3opt.reference.WindowReference` of the run, its share of the intervals),
+  started from the profile (primal guess, :data:`GUESS_STRETCH` slower).
+
+The runs' plans and the holds are put together into one :class:`~prs3opt.ocp.PathTrajectory`
+along the whole reference (:func:`assemble`); :func:`departures` lists where the plan's
+timing differs from the prescription, and why.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from prs3opt.ocp import OcpProblem, OcpSolution, solve_ocp
+from prs3opt.ocp.trajectories import PathTrajectory, PiecewiseCubic
+from prs3opt.reachability import (
+    DEFAULT_STEP,
+    Profile,
+    Stretch,
+    applicable,
+    reachability_profile,
+    stretches,
+)
+from prs3opt.reference import window
+
+__all__ = ["Certificate", "solve_time_optimal", "profile_cubic", "assemble", "departures",
+           "certificate", "GUESS_STRETCH", "MIN_RUN_INTERVALS", "PLAN_INNER", "PLAN_STATUS"]
+
+#: The jerk-limited NLP of a run starts from the jerk-free profile slowed by this factor (the
+#: jerk limit only lengthens it).
+GUESS_STRETCH = 1.02
+#: Fewest OCP intervals of a run (the exercise's ``ocp.intervals`` are shared by the runs in
+#: proportion to their reference durations).
+MIN_RUN_INTERVALS = 20
+#: Check points inside every grid interval of a jerk-free plan (at its midpoint): next to a
+#: point where the path stands still the rows pass far beyond their bounds between the grid
+#: points otherwise.
+PLAN_INNER = 1
+#: The solver status of a plan that is the reachability stage's profile (no NLP).
+PLAN_STATUS = "Solve_Succeeded (TOPP-RA)"
+#: Where a hold's planned length differs from the prescribed one by more than this, s
+#: (relative to max(1, prescribed)), it is a departure.
+_EXACT = 1e-9
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """How far a time_optimal plan is from the jerk-free optimum.
+
+    Attributes
+    ----------
+    lower_bound_s : float
+        The jerk-free time-optimal duration of the whole schedule (holds included), s:
+        Richardson's extrapolation 2 T(h) - T(2 h) of the reachability stage's discrete
+        optima at the steps h and 2 h (the discrete optimum converges from above at first
+        order in the step), or T(h) where that is smaller.
+    grid_s : float
+        T(h), the discrete jerk-free optimum at the step h, s.
+    step_s : float
+        h, s of reference time.
+    duration_s : float
+        The plan's duration, s.
+    gap : float
+        (duration_s - lower_bound_s) / lower_bound_s.
+    """
+
+    lower_bound_s: float
+    grid_s: float
+    step_s: float
+    duration_s: float
+    gap: float
+
+    def to_dict(self) -> dict[str, float]:
+        """report.json's ``time_optimal``."""
+        return dataclasses.asdict(self)
+
+
+def profile_cubic(profile: Profile) -> PiecewiseCubic:
+    """sigma(t) of a profile as a piecewise cubic (zero jerk, a node at every interval's
+    start with sd there and the constant sdd, the interval ends as breaks): it reproduces
+    :meth:`Profile.sample` exactly."""
+    nodes = np.column_stack([profile.sigma, np.append(profile.sd_start, profile.sd_end[-1]),
+                             np.append(profile.sdd, 0.0)])
+    return PiecewiseCubic(profile.duration, nodes, np.zeros((profile.sdd.size, 1)),
+                          breaks=np.asarray(profile.t, dtype=float).copy())
+
+
+def certificate(problem: OcpProblem, duration: float,
+                step: float = DEFAULT_STEP) -> tuple[Certificate, Profile] | None:
+    """The jerk-free bound of a problem (limits as written) and the profile at ``step``, or
+    None where the reachability stage does not apply (a wrench that depends on time)."""
+    if not applicable(problem):
+        return None
+    fine = reachability_profile(problem, step=step)
+    coarse = reachability_profile(problem, step=2 * step)
+    bound = min(fine.duration, 2 * fine.duration - coarse.duration)
+    return Certificate(bound, fine.duration, step, float(duration),
+                       float((duration - bound) / bound)), fine
+
+
+def _run_problem(problem: OcpProblem, run: Stretch, intervals: int) -> OcpProblem:
+    """The problem of one run: the reference's window over it, its share of the intervals."""
+    whole = run.start <= 0.0 and run.end >= problem.reference.duration
+    if whole and intervals == problem.options.intervals:
+        return problem
+    ref = problem.reference if whole else window(problem.reference, run.start, run.end)
+    key = (f"{problem.key}|run[{run.start!r},{run.end!r}]|N={intervals}" if problem.key
+           else "")
+    return dataclasses.replace(problem, reference=ref, key=key,
+                               options=problem.options.model_copy(update={"intervals": intervals}))
+
+
+def _shares(runs: list[Stretch], total: int) -> list[int]:
+    """Each run's OCP intervals: ``total`` shared in proportion to the runs' durations."""
+    lengths = np.array([r.end - r.start for r in runs])
+    return [max(MIN_RUN_INTERVALS, int(round(total * x / lengths.sum()))) for x in lengths]
+
+
+def _run_cubic(profile: Profile, run: Stretch, stretch: float = 1.0) -> PiecewiseCubic:
+    """A run's part of a profile as sigma(t) in the run's local sigma and time, slowed by
+    ``stretch`` (t scaled by it, sd by 1 / stretch, sdd by 1 / stretch^2)."""
+    k = np.flatnonzero(~profile.hold & (profile.sigma[:-1] >= run.start - 1e-12)
+                       & (profile.sigma[1:] <= run.end + 1e-12))
+    ends = np.append(k, k[-1] + 1)
+    t = (profile.t[ends] - profile.t[k[0]]) * stretch
+    nodes = np.column_stack([profile.sigma[ends] - run.start,
+                             np.append(profile.sd_start[k], profile.sd_end[k[-1]]) / stretch,
+                             np.append(profile.sdd[k], 0.0) / stretch**2])
+    return PiecewiseCubic(float(t[-1]), nodes, np.zeros((k.size, 1)), breaks=t)
+
+
+def _plan_free(problem: OcpProblem, run: Stretch) -> bool:
+    """The jerk-free profile can be the plan of a run: no jerk limit, and the plan can start
+    and end at rest (at a path end the path's q' vanishes, else the profile would leave
+    with a step of acceleration)."""
+    if problem.limits.slider_jerk is not None:
+        return False
+    ends = [s for s, at_end in ((run.start, run.start <= 0.0),
+                                (run.end, run.end >= problem.reference.duration)) if at_end]
+    if not ends:
+        return True
+    eps = 1e-9 * problem.reference.duration
+    s = np.clip(np.array(ends), eps, problem.reference.duration - eps)
+    return bool(np.abs(problem.reference.evaluate(s)[1]).max() <= 1e-9)
+
+
+def assemble(problem: OcpProblem, pieces: list[tuple[Stretch, PiecewiseCubic | None]]
+             ) -> tuple[PathTrajectory, list[dict[str, Any]]]:
+    """One trajectory along the whole reference of the runs' sigma(t) (each in its run's
+    local sigma and time) and the holds (sigma at the reference's pace for the hold's
+    prescribed duration), and the schedule's record: per stretch its kind (``hold`` or
+    ``motion``), its reference times and its plan times, s."""
+    nodes, jerk, breaks, record = [], [], [], []
+    clock = 0.0
+    for st, cubic in pieces:
+        if cubic is None:
+            nodes.append(np.array([[st.start, 1.0, 0.0]]))
+            jerk.append(np.zeros((1, 1)))
+            breaks.append(np.array([clock]))
+            length = st.end - st.start
+        else:
+            n = cubic.nodes[:-1].copy()
+            n[:, 0] += st.start
+            nodes.append(n)
+            jerk.append(cubic.jerk)
+            breaks.append(clock + cubic.times[:-1])
+            length = float(cubic.duration)
+        record.append({"kind": "hold" if cubic is None else "motion", "start": st.start,
+                       "end": st.end, "t_start": clock, "t_end": clock + length})
+        clock += length
+    last = pieces[-1]
+    end = (np.array([[last[0].end, 1.0, 0.0]]) if last[1] is None
+           else last[1].nodes[-1:] + np.array([[last[0].start, 0.0, 0.0]]))
+    cubic = PiecewiseCubic(clock, np.vstack(nodes + [end]), np.vstack(jerk),
+                           breaks=np.concatenate(breaks + [[clock]]))
+    return PathTrajectory(cubic, problem.reference), record
+
+
+def solve_time_optimal(problem: OcpProblem, *, warm_start: OcpSolution | None = None
+                       ) -> OcpSolution:
+    """Plan ``time_optimal`` as a schedule: holds and rests at their prescribed durations,
+    every run of motion hurried (see the module's docstring).
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        A ``time_optimal`` problem (its back-off applies to the plan, not to the bound).
+    warm_start : OcpSolution, optional
+        An earlier plan of this function (its :attr:`~OcpSolution.parts`: each run's NLP
+        starts from its own where the structure is the same).
+
+    Returns
+    -------
+    OcpSolution
+        The whole plan; ``stats["time_optimal"]`` holds the :class:`Certificate` (None where
+        the stage does not apply), ``stats["schedule"]`` the stretches (:func:`assemble`),
+        ``parts`` the runs' NLP solutions (None for a run whose plan is the profile).
+
+    Raises
+    ------
+    InfeasiblePlan
+        A run's NLP failed, or the path cannot be traversed within the limits.
+    """
+    if problem.mode != "time_optimal":
+        raise ValueError(f"the schedule plans time_optimal only, not {problem.mode!r}")
+    start = time.perf_counter()
+    parts = stretches(problem.reference)
+    runs = [s for s in parts if not s.hold]
+    if not runs:  # nothing moves: every stretch is a hold
+        return _single(problem, warm_start)
+    bound = certificate(problem, 0.0)
+    free = [_plan_free(problem, r) for r in runs]
+    plan_profile = None
+    if bound is not None and any(free):
+        plan_profile = reachability_profile(problem, backoff=True, inner=PLAN_INNER, settle=True)
+    stage_time = time.perf_counter() - start
+    shares = _shares(runs, problem.options.intervals)
+    previous = list(warm_start.parts) if warm_start is not None else []
+    solutions: list[OcpSolution | None] = []
+    cubics: list[PiecewiseCubic] = []
+    for i, run in enumerate(runs):
+        if free[i] and plan_profile is not None:
+            solutions.append(None)
+            cubics.append(_run_cubic(plan_profile, run))
+            continue
+        sub = _run_problem(problem, run, shares[i])
+        old = previous[i] if i < len(previous) else None
+        old = old if old is not None and old.key == sub.key and sub.key else None
+        guess = (PathTrajectory(_run_cubic(bound[1], run, GUESS_STRETCH), sub.reference)
+                 if bound is not None and old is None else None)
+        sol = solve_ocp(sub, warm_start=old, guess=guess)
+        solutions.append(sol)
+        cubics.append(sol.trajectory.cubic)
+    it = iter(cubics)
+    trajectory, record = assemble(problem, [(s, None if s.hold else next(it)) for s in parts])
+    cert = None
+    if bound is not None:
+        b = bound[0]
+        cert = dataclasses.replace(b, duration_s=trajectory.duration,
+                                   gap=(trajectory.duration - b.lower_bound_s) / b.lower_bound_s)
+    return _combined(problem, trajectory, record, runs, solutions, cert, stage_time)
+
+
+def _single(problem: OcpProblem, warm_start: OcpSolution | None) -> OcpSolution:
+    sol = solve_ocp(problem, warm_start=warm_start if warm_start and warm_start.key else None)
+    return dataclasses.replace(sol, stats={**sol.stats, "time_optimal": None, "schedule": []})
+
+
+def _combined(problem: OcpProblem, trajectory: PathTrajectory, record: list[dict[str, Any]],
+              runs: list[Stretch], solutions: list[OcpSolution | None],
+              cert: Certificate | None, stage_time: float) -> OcpSolution:
+    """The schedule's plan as one solution: the runs' efforts summed, their blocks and
+    junctions (at whole-reference sigma) gathered."""
+    nlp = [s for s in solutions if s is not None]
+    blocks: list[str] = []
+    screened: dict[str, float] = {}
+    extra: list[tuple] = []
+    for run, s in zip(runs, solutions, strict=True):
+        if s is None:
+            continue
+        blocks += [b for b in s.blocks if b not in blocks]
+        for k, v in s.screened.items():
+            screened[k] = min(v, screened.get(k, np.inf))
+        extra += [(e[0], float(e[1]) + run.start, *e[2:]) for e in s.extra
+                  if e[0] == "junction"]
+    screened = {k: v for k, v in screened.items() if k not in blocks}
+    status = nlp[-1].status if nlp else PLAN_STATUS
+    stats = {"return_status": status, "success": True,
+             "iter_count": sum(s.iterations for s in nlp),
+             "rounds": sum(s.rounds for s in nlp),
+             "transcription": (nlp[0].stats.get("transcription", "") if nlp else "topp-ra"),
+             "refinements": sum(int(s.stats.get("refinements", 0)) for s in nlp),
+             "time_optimal": None if cert is None else cert.to_dict(), "schedule": record,
+             "stage_time": stage_time}
+    duration = float(trajectory.duration)
+    return OcpSolution(
+        trajectory=trajectory, duration=duration,
+        objective=duration / problem.reference.duration, status=status,
+        iterations=stats["iter_count"], solve_time=sum(s.solve_time for s in nlp) + stage_time,
+        build_time=sum(s.build_time for s in nlp),
+        warm=bool(nlp) and all(s.warm for s in nlp), w=np.zeros(0), lam_g=np.zeros(0),
+        lam_x=np.zeros(0), key="", stats=stats, blocks=tuple(blocks), screened=screened,
+        rounds=max(stats["rounds"], 1), extra=tuple(extra), parts=tuple(solutions))
+
+
+def departures(mode: str, schedule: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Where a plan's timing departs from the prescription, and why: per stretch of the
+    schedule (:func:`assemble`'s record) whose planned length differs from the prescribed
+    one, its kind, reference times, both lengths (s) and the reason."""
+    out = []
+    for st in schedule:
+        prescribed, planned = st["end"] - st["start"], st["t_end"] - st["t_start"]
+        if abs(planned - prescribed) <= _EXACT * max(1.0, prescribed):
+            continue
+        if st["kind"] == "motion" and mode == "time_optimal":
+            reason = ("time_optimal: the motion is hurried to the limits of the robot and the"
+                      " patient (the path is kept)")
+        else:
+            reason = "unexpected: a hold or rest keeps its prescribed length in every mode"
+        out.append({"kind": st["kind"], "start": st["start"], "end": st["end"],
+                    "prescribed_s": prescribed, "planned_s": planned, "reason": reason})
+    return out
