@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from prs3opt.limits import nominal_bounds
 from prs3opt.ocp import OcpProblem, OcpSolution, solve_ocp
 from prs3opt.ocp.trajectories import PathTrajectory, PiecewiseCubic
 from prs3opt.reachability import (
@@ -119,15 +120,22 @@ def certificate(problem: OcpProblem, duration: float,
                        float((duration - bound) / bound)), fine
 
 
-def _run_problem(problem: OcpProblem, run: Stretch, intervals: int) -> OcpProblem:
-    """The problem of one run: the reference's window over it, its share of the intervals."""
+def _run_problem(problem: OcpProblem, run: Stretch, intervals: int, clock: float
+                 ) -> OcpProblem:
+    """The problem of one run: the reference's window over it, its share of the intervals,
+    and, for a wrench that depends on time, the load at the plan time ``clock`` (s) where
+    the run starts."""
     whole = run.start <= 0.0 and run.end >= problem.reference.duration
     if whole and intervals == problem.options.intervals:
         return problem
     ref = problem.reference if whole else window(problem.reference, run.start, run.end)
-    key = (f"{problem.key}|run[{run.start!r},{run.end!r}]|N={intervals}" if problem.key
-           else "")
-    return dataclasses.replace(problem, reference=ref, key=key,
+    load, late = problem.load, ""
+    if not applicable(problem) and clock:
+        load = dataclasses.replace(load, time_offset=float(clock))
+        late = f"|t0={clock!r}"
+    key = (f"{problem.key}|run[{run.start!r},{run.end!r}]|N={intervals}{late}"
+           if problem.key else "")
+    return dataclasses.replace(problem, reference=ref, key=key, load=load,
                                options=problem.options.model_copy(update={"intervals": intervals}))
 
 
@@ -215,6 +223,8 @@ def solve_time_optimal(problem: OcpProblem, *, warm_start: OcpSolution | None = 
     OcpSolution
         The whole plan; ``stats["time_optimal"]`` holds the :class:`Certificate` (None where
         the stage does not apply), ``stats["schedule"]`` the stretches (:func:`assemble`),
+        ``stats["bound"]`` the bound and its profile with what they depend on (reused by a
+        re-plan of the same problem and limits: the bound does not depend on the back-off),
         ``parts`` the runs' NLP solutions (None for a run whose plan is the profile).
 
     Raises
@@ -229,7 +239,10 @@ def solve_time_optimal(problem: OcpProblem, *, warm_start: OcpSolution | None = 
     runs = [s for s in parts if not s.hold]
     if not runs:  # nothing moves: every stretch is a hold
         return _single(problem, warm_start)
-    bound = certificate(problem, 0.0)
+    # the bound does not depend on the back-off: a re-plan of the same problem reuses it
+    kept = warm_start.stats.get("bound") if warm_start is not None else None
+    key = _bound_key(problem)
+    bound = kept[1] if kept is not None and key and kept[0] == key else certificate(problem, 0.0)
     free = [_plan_free(problem, r) for r in runs]
     plan_profile = None
     if bound is not None and any(free):
@@ -240,11 +253,13 @@ def solve_time_optimal(problem: OcpProblem, *, warm_start: OcpSolution | None = 
     solutions: list[OcpSolution | None] = []
     cubics: list[PiecewiseCubic] = []
     for i, run in enumerate(runs):
+        clock = sum(s.end - s.start for s in parts if s.hold and s.end <= run.start) + sum(
+            float(c.duration) for c in cubics)
         if free[i] and plan_profile is not None:
             solutions.append(None)
             cubics.append(_run_cubic(plan_profile, run))
             continue
-        sub = _run_problem(problem, run, shares[i])
+        sub = _run_problem(problem, run, shares[i], clock)
         old = previous[i] if i < len(previous) else None
         old = old if old is not None and old.key == sub.key and sub.key else None
         guess = (PathTrajectory(_run_cubic(bound[1], run, GUESS_STRETCH), sub.reference)
@@ -259,7 +274,17 @@ def solve_time_optimal(problem: OcpProblem, *, warm_start: OcpSolution | None = 
         b = bound[0]
         cert = dataclasses.replace(b, duration_s=trajectory.duration,
                                    gap=(trajectory.duration - b.lower_bound_s) / b.lower_bound_s)
-    return _combined(problem, trajectory, record, runs, solutions, cert, stage_time)
+    out = _combined(problem, trajectory, record, runs, solutions, cert, stage_time)
+    out.stats["bound"] = (key, bound)
+    return out
+
+
+def _bound_key(problem: OcpProblem) -> str:
+    """What the jerk-free bound depends on: the problem's structure and its limits as
+    written (the structure key leaves the limits out; "" for a problem without a key)."""
+    if not problem.key:
+        return ""
+    return f"{problem.key}|{nominal_bounds(problem.limits, problem.rom)!r}"
 
 
 def _single(problem: OcpProblem, warm_start: OcpSolution | None) -> OcpSolution:

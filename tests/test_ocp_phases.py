@@ -87,9 +87,13 @@ def test_rests_are_kept_and_the_jerk_limit_holds(robot) -> None:
     assert 1.0 < plan.duration < 2.0
     jerk = np.abs(plan.dense.dddH).max()
     assert jerk == pytest.approx(plan.problem.limits.slider_jerk, rel=5e-3)
-    # the single B-spline lets sigma race through the rests instead
+    # the single B-spline keeps them too (time_optimal's schedule: the rests are not part of
+    # the path its NLP hurries); it stops sigma at the ramp's ends, phased need not
     uniform = plan_exercise(_exercise(RAMP, rest, transcription="bspline"), robot=robot)
-    assert uniform.duration < 1.0
+    holds = [s["t_end"] - s["t_start"] for s in uniform.report()["schedule"]
+             if s["kind"] == "hold"]
+    assert holds == pytest.approx([0.5, 0.5], abs=1e-12)
+    assert plan.duration <= uniform.duration < 1.05 * plan.duration
 
 
 def test_phased_is_for_time_optimal_only(robot) -> None:

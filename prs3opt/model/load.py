@@ -50,6 +50,9 @@ class Load:
     """Passive ankle stiffness about the platform's x and y axes, N m/rad."""
     damping: tuple[float, float] = (0.0, 0.0)
     """Passive ankle damping about the platform's x and y axes, N m s/rad."""
+    time_offset: float = 0.0
+    """s added to the time before the wrench is evaluated: the load of a part of a plan
+    that starts this late (``time_optimal``'s runs, :mod:`prs3opt.schedule`)."""
 
     @classmethod
     def from_patient(cls, patient: PatientConfig | None) -> Load:
@@ -96,6 +99,7 @@ class Load:
 
     def _time_part(self, t: ca.SX | ca.MX) -> ca.SX | ca.MX:
         zero = t * 0
+        t = t + self.time_offset if self.time_offset else t
         parts = [zero + v for v in self._payload_values()]
         w = self.wrench
         if w is None:
