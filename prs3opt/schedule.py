@@ -16,7 +16,8 @@ stands still, so this has no effect on the motion). Only the runs are hurried:
   densely like every plan (:func:`prs3opt.plan.solve_within_limits`);
 * with the jerk limit each run is an NLP of its own (:func:`prs3opt.ocp.solve_ocp` on a
   :class:`~prs3opt.reference.WindowReference` of the run, its share of the intervals),
-  started from the profile (primal guess, :data:`GUESS_STRETCH` slower).
+  started at a constant pace of sigma with the profile's duration, :data:`GUESS_STRETCH`
+  slower.
 
 The runs' plans and the holds are put together into one :class:`~prs3opt.ocp.PathTrajectory`
 along the whole reference (:func:`assemble`); :func:`departures` lists where the plan's
@@ -48,9 +49,13 @@ from prs3opt.reference import window
 __all__ = ["Certificate", "solve_time_optimal", "profile_cubic", "assemble", "departures",
            "certificate", "GUESS_STRETCH", "MIN_RUN_INTERVALS", "PLAN_INNER", "PLAN_STATUS"]
 
-#: The jerk-limited NLP of a run starts from the jerk-free profile slowed by this factor (the
-#: jerk limit only lengthens it).
-GUESS_STRETCH = 1.02
+#: The jerk-limited NLP of a run starts at a constant pace of sigma, its duration the
+#: jerk-free optimum's times this factor (the jerk limit only lengthens it). Measured on the
+#: shipped exercises (docs/performance.md): starting from the jerk-free profile itself
+#: (slowed by 1.02 to 1.3) ends in local optima up to 13 % longer on
+#: dorsiflexion_plantarflexion (its sd peaks at the sine's turning points, where the jerk
+#: binds); the constant pace at 1.1 to 1.5 times it, within 1 % of the best found.
+GUESS_STRETCH = 1.5
 #: Fewest OCP intervals of a run (the exercise's ``ocp.intervals`` are shared by the runs in
 #: proportion to their reference durations).
 MIN_RUN_INTERVALS = 20
@@ -158,6 +163,14 @@ def _run_cubic(profile: Profile, run: Stretch, stretch: float = 1.0) -> Piecewis
     return PiecewiseCubic(float(t[-1]), nodes, np.zeros((k.size, 1)), breaks=t)
 
 
+def _paced(duration: float, length: float) -> PiecewiseCubic:
+    """sigma(t) at a constant pace over a run of ``length`` s of reference time in
+    ``duration`` s (the NLP's start: its own grid starts and ends it at rest)."""
+    pace = length / duration
+    nodes = np.array([[0.0, pace, 0.0], [length, pace, 0.0]])
+    return PiecewiseCubic(float(duration), nodes, np.zeros((1, 1)))
+
+
 def _plan_free(problem: OcpProblem, run: Stretch) -> bool:
     """The jerk-free profile can be the plan of a run: no jerk limit, and the plan can start
     and end at rest (at a path end the path's q' vanishes, else the profile would leave
@@ -262,8 +275,10 @@ def solve_time_optimal(problem: OcpProblem, *, warm_start: OcpSolution | None = 
         sub = _run_problem(problem, run, shares[i], clock)
         old = previous[i] if i < len(previous) else None
         old = old if old is not None and old.key == sub.key and sub.key else None
-        guess = (PathTrajectory(_run_cubic(bound[1], run, GUESS_STRETCH), sub.reference)
-                 if bound is not None and old is None else None)
+        guess = None
+        if bound is not None and old is None:
+            guess = PathTrajectory(_paced(_run_cubic(bound[1], run).duration * GUESS_STRETCH,
+                                          run.end - run.start), sub.reference)
         sol = solve_ocp(sub, warm_start=old, guess=guess)
         solutions.append(sol)
         cubics.append(sol.trajectory.cubic)
