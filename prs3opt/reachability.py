@@ -168,18 +168,16 @@ class _Bounds:
     velocity: float
     acceleration: float
     speed: float
-    jerk: float = np.inf
 
 
-def _bounds(problem: OcpProblem, backoff: bool, jerk: bool = False) -> _Bounds:
+def _bounds(problem: OcpProblem, backoff: bool) -> _Bounds:
     """The limits as written, or backed off as the OCP's (:func:`prs3opt.ocp.backed_off_bounds`)."""
     b = backed_off_bounds(problem) if backoff else nominal_bounds(problem.limits, problem.rom)
     return _Bounds(np.asarray(b.get("force_min", (-np.inf,) * 3), dtype=float),
                    np.asarray(b.get("force_max", (np.inf,) * 3), dtype=float),
                    float(b.get("slider_velocity", np.inf)),
                    float(b.get("slider_acceleration", np.inf)),
-                   float(b.get("platform_speed", np.inf)),
-                   float(b.get("slider_jerk", np.inf)) if jerk else np.inf)
+                   float(b.get("platform_speed", np.inf)))
 
 
 @dataclass(frozen=True)
@@ -193,7 +191,6 @@ class _Coefficients:
     v: np.ndarray
     w: np.ndarray
     w2: np.ndarray
-    w3: np.ndarray
 
 
 def _coefficients(problem: OcpProblem, sigma: np.ndarray) -> _Coefficients:
@@ -206,7 +203,7 @@ def _coefficients(problem: OcpProblem, sigma: np.ndarray) -> _Coefficients:
     """
     k = path_coefficients(problem, sigma)
     return _Coefficients(m=k[:, 0:3], c=k[:, 3:6], d=k[:, 6:9], g=k[:, 9:12], v=k[:, 12:15],
-                         w=k[:, 15:18], w2=k[:, 24], w3=k[:, 21:24])
+                         w=k[:, 15:18], w2=k[:, 24])
 
 
 def _caps(co: _Coefficients, lim: _Bounds) -> np.ndarray:
@@ -218,8 +215,6 @@ def _caps(co: _Coefficients, lim: _Bounds) -> np.ndarray:
             cap = np.minimum(cap, lim.velocity**2 / (co.v**2).max(axis=1))
         if np.isfinite(lim.speed):
             cap = np.minimum(cap, lim.speed**2 / co.w2)
-        if np.isfinite(lim.jerk):  # the slider jerk at a constant rate: its sd^3 term
-            cap = np.minimum(cap, (lim.jerk / np.abs(co.w3).max(axis=1)) ** (2 / 3))
     return cap
 
 
@@ -620,8 +615,7 @@ def _assemble(parts: list[tuple[Stretch, _RunResult | None]], passes: int,
 
 def reachability_profile(problem: OcpProblem, *, step: float = DEFAULT_STEP,
                          max_passes: int = MAX_PASSES, backoff: bool = False,
-                         inner: int = 0, settle: bool = False,
-                         jerk_cap: bool = False) -> Profile:
+                         inner: int = 0, settle: bool = False) -> Profile:
     """The jerk-free time-optimal schedule of a path-mode problem (TOPP-RA).
 
     Parameters
@@ -648,10 +642,6 @@ def reachability_profile(problem: OcpProblem, *, step: float = DEFAULT_STEP,
         Keep b from falling over an interval that leaves a point where the path stands
         still, and from rising over one that arrives at one (:func:`_settle_rows`: for a
         profile that is a plan; the bound leaves it out).
-    jerk_cap : bool
-        Also bound b where the slider jerk at a constant rate of sigma (its term in sd^3)
-        would pass the jerk limit: not the jerk-limited optimum, but a start nearer to it
-        for the NLP that holds the jerk (:mod:`prs3opt.schedule`).
 
     Returns
     -------
@@ -679,7 +669,7 @@ def reachability_profile(problem: OcpProblem, *, step: float = DEFAULT_STEP,
             " load that depends on when a pose is passed, so the reachability stage does not"
             " apply (plan with the NLP alone)")
     start = time.perf_counter()
-    lim = _bounds(problem, backoff, jerk_cap)
+    lim = _bounds(problem, backoff)
     parts: list[tuple[Stretch, _RunResult | None]] = []
     passes = 1
     for st in stretches(problem.reference):

@@ -159,3 +159,24 @@ def test_window_of_a_reference() -> None:
                                                         pytest.approx(0.6))
     with pytest.raises(ValueError, match="not within"):
         window(ref, 4.0, 6.0)
+
+
+def test_plan_profile_meets_the_limits_between_grid_points() -> None:
+    """circumduction, no jerk limit: the bound's profile (rows at the grid points only)
+    passes the slider acceleration far between them next to the points where the path
+    stands still; with the midpoint rows and b monotone towards those points it meets it
+    on the dense grid, and a back-off of the platform speed moves its peak inwards."""
+    from prs3opt.ocp.trajectories import PathTrajectory
+    from prs3opt.verify import verify
+
+    pb, _ex = _undamped_problem("circumduction")
+    bare = reachability_profile(pb)
+    v = verify(pb, PathTrajectory(profile_cubic(bare), pb.reference), raise_on_violation=False)
+    assert v.margins["slider_acceleration"].margin < -1.0  # m/s^2, against 3 m/s^2
+    pb = dataclasses.replace(pb, backoff={"platform_speed": 1e-2, "slider_acceleration": 1e-5})
+    plan = reachability_profile(pb, backoff=True, inner=1, settle=True)
+    v = verify(pb, PathTrajectory(profile_cubic(plan), pb.reference), raise_on_violation=False)
+    assert v.margins["slider_acceleration"].margin >= 0.0
+    omega = v.margins["platform_speed"].value
+    assert 0.985 < omega <= 0.99 * (1 + 1e-4)
+    assert plan.duration > bare.duration
