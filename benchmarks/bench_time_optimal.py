@@ -41,13 +41,10 @@ OPTIONS = {"intervals 60": {"intervals": 60}, "intervals 150": {"intervals": 150
 REPEATS = 3
 
 
-def _best(fun, repeats: int = REPEATS):
-    times, out = [], None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        out = fun()
-        times.append(time.perf_counter() - start)
-    return min(times), out
+def _best(fun):
+    from bench_topp import _best as best  # this folder is on the path when run as a script
+
+    return best(fun, REPEATS)
 
 
 def _no_jerk_robot():

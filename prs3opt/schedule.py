@@ -52,9 +52,9 @@ __all__ = ["Certificate", "solve_time_optimal", "profile_cubic", "assemble", "de
 #: The jerk-limited NLP of a run starts at a constant pace of sigma, its duration the
 #: jerk-free optimum's times this factor (the jerk limit only lengthens it). Measured on the
 #: shipped exercises (docs/performance.md): starting from the jerk-free profile itself
-#: (slowed by 1.02 to 1.3) ends in local optima up to 13 % longer on
+#: (slowed by 1.02 to 1.3) ends in local optima 9 % to 16 % longer on
 #: dorsiflexion_plantarflexion (its sd peaks at the sine's turning points, where the jerk
-#: binds); the constant pace at 1.1 to 1.5 times it, within 1 % of the best found.
+#: binds); the constant pace at 1.1 to 1.5 times it reaches the best found there.
 GUESS_STRETCH = 1.5
 #: Fewest OCP intervals of a run (the exercise's ``ocp.intervals`` are shared by the runs in
 #: proportion to their reference durations).
