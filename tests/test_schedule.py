@@ -180,3 +180,28 @@ def test_plan_profile_meets_the_limits_between_grid_points() -> None:
     omega = v.margins["platform_speed"].value
     assert 0.985 < omega <= 0.99 * (1 + 1e-4)
     assert plan.duration > bare.duration
+
+
+@pytest.mark.slow
+def test_wrench_that_depends_on_time(tmp_path) -> None:
+    """A wrench of time: no bound (the stage does not apply), each run's NLP sees the load at
+    its own plan times (Load.time_offset: the load of a part of a plan that starts later is
+    the whole plan's load there), and the holds are kept (about 2 min: the rows of a
+    time-dependent load are symbolic, without the path tables)."""
+    from prs3opt.config import Wrench
+    from prs3opt.model.load import Load
+
+    load = Load(wrench=Wrench(force=("3*sin(t)", 0.0, "-20 - 5*t"), moment=(0.0, "cos(2*t)", 0.0)))
+    t = np.linspace(0.0, 2.0, 9)
+    np.testing.assert_allclose(dataclasses.replace(load, time_offset=1.25).vectors(t),
+                               load.vectors(t + 1.25), rtol=0, atol=1e-12)
+    ex = load_exercise(_ramps(tmp_path))
+    pb, ex = build_problem(ex, mode="time_optimal")
+    pb = dataclasses.replace(pb, load=dataclasses.replace(pb.load, wrench=load.wrench))
+    plan = solve_within_limits(ex, pb, 1000.0)
+    rep = plan.report()
+    assert rep["time_optimal"] is None
+    holds = [s for s in rep["schedule"] if s["kind"] == "hold"]
+    assert [s["t_end"] - s["t_start"] for s in holds] == pytest.approx([0.3, 2.0, 0.4],
+                                                                        abs=1e-12)
+    assert not [x for x in rep["departures"] if x["kind"] == "hold"]
