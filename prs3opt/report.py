@@ -384,6 +384,28 @@ def _reached_text(item: dict[str, Any]) -> str:
                      for d in shown) or "-"
 
 
+def _departures_text(report: dict[str, Any]) -> str:
+    """The plan's departures from the prescribed timing in words (``time_optimal``'s
+    schedule), and how near the fastest motion without the jerk limit it is."""
+    schedule = report.get("schedule") or []
+    if not schedule:
+        return ""
+    holds = [s for s in schedule if s["kind"] == "hold"]
+    moved = [d for d in report.get("departures") or [] if d["kind"] == "motion"]
+    out = ""
+    if holds and not [d for d in report.get("departures") or [] if d["kind"] == "hold"]:
+        out += (f" Every hold and rest keeps its prescribed length"
+                f" ({', '.join(number(s['end'] - s['start']) + ' s' for s in holds)}).")
+    if moved:
+        each = [f"{number(d['prescribed_s'])} s as {number(d['planned_s'])} s" for d in moved]
+        out += f" The movements are hurried to the limits: {', '.join(each)}."
+    cert = report.get("time_optimal")
+    if cert:
+        out += (f" The plan is {number(100 * cert['gap'])} % longer than the fastest possible"
+                f" without the jerk limit ({number(cert['lower_bound_s'])} s).")
+    return out
+
+
 def _prescription_sections(p: dict[str, Any], report: dict[str, Any]) -> list[tuple[str, Any]]:
     reps = int(p["repetitions"])
     rests = [f"{number(p[k])} s {w}" for k, w in (("rest_start_s", "before"),
@@ -394,6 +416,7 @@ def _prescription_sections(p: dict[str, Any], report: dict[str, Any]) -> list[tu
             f" prescribed{'' if not rests else ' with rests of ' + ', '.join(rests)}; planned"
             f" in {number(p['planned_duration'])} s. Fastest prescribed foot-angle speed:"
             f" {number(p['peak_speed_deg_s'])} deg/s.")
+    text += _departures_text(report)
     if p.get("angles") == "anatomical":
         text += (" The angles are about the ankle's own axes: dorsi/plantarflexion about the"
                  " talocrural axis, inversion/eversion about the subtalar axis (the foot"

@@ -21,6 +21,7 @@ from prs3opt.exercise import load_exercise
 from prs3opt.plan import build_problem, plan_exercise, solve_within_limits
 from prs3opt.reachability import reachability_profile, run_grid, stretches
 from prs3opt.reference import RampReference, SineReference, sequence, window
+from prs3opt.report import exercise_report, render_html
 from prs3opt.schedule import PLAN_STATUS, profile_cubic
 
 
@@ -76,6 +77,11 @@ def test_holds_and_rests_keep_their_lengths(tmp_path) -> None:
     assert cert["gap"] == pytest.approx((plan.duration - cert["lower_bound_s"])
                                         / cert["lower_bound_s"], rel=1e-12)
     assert cert["duration_s"] == pytest.approx(plan.duration, rel=1e-15)
+    # the clinician's report says so, in words
+    html = render_html(exercise_report(plan), {})
+    assert "Every hold and rest keeps its prescribed length (0.3 s, 2.0 s, 0.4 s)" in html
+    assert "The movements are hurried to the limits: 1.0 s as 0.3 s, 1.0 s as 0.3 s" in html
+    assert f"({cert['lower_bound_s']:.1f} s)" in html
 
 
 def test_ramp_with_short_rests_plans(tmp_path) -> None:
