@@ -14,8 +14,9 @@ exercise but the slider jerk):
   speeds: toppra's canonical constraints cannot hold the damping's sqrt(b) term;
 * toppra at about 2000 grid points a run (a step of 1/2000 of the run, with grid points at
   the pieces' ends): the reference duration of the jerk-free optimum;
-* today's ``time_optimal`` NLP (N = 100, cold) with ``slider_jerk`` dropped, and with every
-  limit (jerk included): its duration (it races through the rests) and wall time.
+* ``time_optimal`` (N = 100, cold; prs3opt/schedule.py) with ``slider_jerk`` dropped (the
+  stage's profile is then the plan), and with every limit (jerk included, the runs' NLPs):
+  its whole duration (the rests kept) and wall time.
 
 Run: ``MPLBACKEND=Agg .venv/bin/python benchmarks/bench_topp.py`` (about 3 min).
 """
