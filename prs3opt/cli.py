@@ -224,11 +224,13 @@ def _plan_options(args: argparse.Namespace) -> tuple[object, dict]:
 
 
 def _print_plan_summary(args: argparse.Namespace, rp, written: dict) -> None:
+    from prs3opt.schedule import solver_words
+
     plan = rp.plan
     rep = rp.report()
     s = rep["solver_status"]
     print(f"planned {rep['exercise']} ({plan.mode}): duration {plan.duration:.3f} s,"
-          f" IPOPT {s} in {rep['iterations']} iterations, {rep['solve_time']:.2f} s")
+          f" {solver_words(s, rep['iterations'])}, {rep['solve_time']:.2f} s")
     peaks = ", ".join(f"F{x['slider']} {x['min_force']:.1f}..{x['max_force']:.1f} N"
                       for x in rep["sliders"])
     print(f"forces on the {1e-3 * rep['dense_rate']:.0f} kHz check grid: {peaks}")

@@ -43,7 +43,7 @@ from prs3opt.model.load import Load
 from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, OcpSolution, all_blocks, check_feasibility, solve_ocp
 from prs3opt.progress import phase
-from prs3opt.schedule import departures, solve_time_optimal
+from prs3opt.schedule import departures, solve_time_optimal, solver_words
 from prs3opt.verify import Verification, verification_error, verify
 
 __all__ = ["Plan", "Backoff", "BACKOFF_ROUNDS", "BACKOFF_SAFETY", "CSV_COLUMNS", "CSV_UNITS",
@@ -308,8 +308,9 @@ class Plan:
         who = (f", patient {Path(str(self.exercise.patient)).stem}"
                if self.exercise.patient else "")
         return (f"<Plan {self.exercise.name!r}: {self.mode}, {self.duration:.2f} s (prescribed"
-                f" {self.problem.reference.duration:.2f} s){who}, IPOPT {s.status} in"
-                f" {s.iterations} iterations, {d.t.size} samples at {rate:.0f} Hz{tight}>")
+                f" {self.problem.reference.duration:.2f} s){who},"
+                f" {solver_words(s.status, s.iterations)}, {d.t.size} samples at"
+                f" {rate:.0f} Hz{tight}>")
 
 
 def dense_table(d: Any) -> np.ndarray:

@@ -47,7 +47,8 @@ from prs3opt.reachability import (
 from prs3opt.reference import window
 
 __all__ = ["Certificate", "solve_time_optimal", "profile_cubic", "assemble", "departures",
-           "certificate", "GUESS_STRETCH", "MIN_RUN_INTERVALS", "PLAN_INNER", "PLAN_STATUS"]
+           "certificate", "solver_words", "GUESS_STRETCH", "MIN_RUN_INTERVALS", "PLAN_INNER",
+           "PLAN_STATUS"]
 
 #: The jerk-limited NLP of a run starts at a constant pace of sigma, its duration the
 #: jerk-free optimum's times this factor (the jerk limit only lengthens it). Measured on the
@@ -342,6 +343,14 @@ def _combined(problem: OcpProblem, trajectory: PathTrajectory, record: list[dict
         warm=bool(nlp) and all(s.warm for s in nlp), w=np.zeros(0), lam_g=np.zeros(0),
         lam_x=np.zeros(0), key="", stats=stats, blocks=tuple(blocks), screened=screened,
         rounds=max(stats["rounds"], 1), extra=tuple(extra), parts=tuple(solutions))
+
+
+def solver_words(status: str, iterations: int) -> str:
+    """How a plan was solved, for a summary line: IPOPT's status and iterations, or the
+    jerk-free profile (no NLP)."""
+    if status == PLAN_STATUS:
+        return "the jerk-free TOPP-RA profile (no NLP)"
+    return f"IPOPT {status} in {iterations} iterations"
 
 
 def departures(mode: str, schedule: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -116,6 +116,7 @@ def test_jerk_free_plan_against_toppra(name) -> None:
     plan = solve_within_limits(ex, pb, 1000.0)
     rep = plan.report()
     assert rep["solver_status"] == PLAN_STATUS and rep["iterations"] == 0
+    assert "the jerk-free TOPP-RA profile (no NLP)" in repr(plan)
     cubic = plan.solution.trajectory.cubic
     holds = sum(s.end - s.start for s in stretches(pb.reference) if s.hold)
     theirs = holds
