@@ -290,8 +290,8 @@ def _solve_once(problem: OcpProblem, built: Built, tr: Transcription, args: dict
 
 #: Most rounds of check-point refinement after a solve (see :meth:`Transcription.refine`).
 #: time_optimal rides its limits over whole stretches of the path; each round removes the
-#: bulges it finds and the next solution bulges a little elsewhere: the shipped exercises
-#: need 3 to 10 rounds.
+#: bulges it finds and the next solution bulges a little elsewhere: the runs of the shipped
+#: exercises need 0 to 8 rounds (docs/performance.md).
 MAX_REFINEMENTS = 12
 
 
