@@ -133,9 +133,10 @@ def movement_reference(item: SessionItem, side: str, scale: float = 1.0, *,
     dorsiflexion_plantarflexion and inversion_eversion: minimum-jerk ramps neutral -> first
     end range -> hold -> other end range -> hold -> neutral, each ramp timed so that its
     peak speed is ``item.speed``. circumduction: a ramp to the ellipse's centre, ``turns``
-    turns of the ellipse through the four end ranges with a half-turn fade in and out, and
-    a ramp back. ``scale`` multiplies the end ranges (warm-up); the speed is kept.
-    ``anatomical``: anatomical angles (inversion, plantarflexion; either foot's signs).
+    full turns of the ellipse through the four end ranges, with a half-turn fade in before
+    and a half-turn fade out after them (``turns + 1`` cycles), and a ramp back. ``scale``
+    multiplies the end ranges (warm-up); the speed is kept. ``anatomical``: anatomical
+    angles (inversion, plantarflexion; either foot's signs).
     """
     side = "right" if anatomical else side
     v = float(item.speed or 1.0)
@@ -166,8 +167,10 @@ def movement_reference(item: SessionItem, side: str, scale: float = 1.0, *,
         sa, sb = max(0.5 * (a_hi - a_lo), 1e-4), max(0.5 * (b_hi - b_lo), 1e-4)
         period = max(2 * np.pi * max(sa, sb) / v, 1.0)
         ramp_to(ca_, cb_)
+        # the fades (half a turn each) come on top of the prescribed turns, which are all
+        # at the full range: turns + 1 cycles
         parts.append(CircumductionSpec(center=(0.0, ca_, cb_), semi_axes=(sa, sb),
-                                       period=period, cycles=item.turns, fade=period / 2))
+                                       period=period, cycles=item.turns + 1, fade=period / 2))
         ramp_to(0.0, 0.0)
     else:
         if item.movement == "dorsiflexion_plantarflexion":

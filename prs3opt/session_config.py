@@ -90,7 +90,8 @@ class SessionItem(_Model):
     hold_s: TimeSpan = 0.0
     """Hold at each end range, s (movements only)."""
     turns: Annotated[Count, Field(ge=1, le=20)] = 2
-    """Circumduction: turns per repetition."""
+    """Circumduction: full turns at the full range per repetition (each repetition adds
+    half a turn fading in before them and half a turn fading out after them)."""
     repetitions: Annotated[Count, budget("repetitions", 1, MAX_ITEM_REPETITIONS)] | None = None
     """Repetitions (default: the exercise file's, or 1); warm-up repetitions included."""
     rest_between_s: TimeSpan | None = None

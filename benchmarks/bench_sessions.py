@@ -1,0 +1,126 @@
+"""Benchmark: long sessions, at the cost of their distinct content (issue 15).
+
+Cases, each planned and written (``prs3opt session`` without the PDF) in a fresh process so
+that its peak memory is its own:
+
+* ``default``: configs/sessions/default.yaml as shipped (about 64 s of motion);
+* ``long``: the same items at 100/100/50 repetitions (about 26 min);
+* ``sine1000``: one item, a 2 s sine of 0.2 rad in beta (faded in and out over 0.5 s, so
+  that it starts and ends at rest), 1000 repetitions back to back (about 33 min).
+
+For each: wall time (planning + writing), the phases' times, peak resident memory of the
+process (``resource.getrusage(RUSAGE_SELF).ru_maxrss``) and the size of the output folder.
+
+Run: ``MPLBACKEND=Agg .venv/bin/python benchmarks/bench_sessions.py [--format csv|parquet]
+[--cases default,long,sine1000] [--timeout 900]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from datetime import date
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+LONG_REPETITIONS = (100, 100, 50)
+
+
+def session_dict(case: str) -> dict:
+    """The session of a case, as the mapping of a session file."""
+    base = yaml.safe_load((ROOT / "configs/sessions/default.yaml").read_text())
+    if case == "default":
+        return base
+    if case == "long":
+        items = [{**it, "repetitions": n} for it, n in zip(base["items"], LONG_REPETITIONS,
+                                                            strict=True)]
+        return {**base, "name": "long", "items": items}
+    if case == "sine1000":
+        sine = {"name": "sine2s", "robot": "paper", "mode": "shaped",
+                "reference": {"type": "sine", "amplitude": [0.0, 0.0, 0.2], "period": 2.0,
+                              "cycles": 1, "fade": 0.5}}
+        return {**base, "name": "sine1000", "warmup_percent": [],
+                "items": [{"exercise": sine, "repetitions": 1000, "rest_between_s": 0.0}]}
+    raise SystemExit(f"unknown case {case!r}")
+
+
+def run_case(case: str, fmt: str, out: Path) -> dict:
+    """Plan and write one case in this process; its figures."""
+    import resource
+
+    from prs3opt.outputs import write_session_plan
+    from prs3opt.session import plan_session, session_from_dict
+
+    session = session_from_dict(session_dict(case), file=str(ROOT / f"configs/sessions/{case}.yaml"))
+    t0 = time.perf_counter()
+    sp = plan_session(session, progress=False)
+    t1 = time.perf_counter()
+    kwargs = {"format": fmt} if fmt != "csv-legacy" else {}
+    try:
+        write_session_plan(sp, out, pdf=False, **kwargs)
+    except TypeError:  # a version without the format option
+        write_session_plan(sp, out, pdf=False)
+    t2 = time.perf_counter()
+    size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
+    files = {p.name: p.stat().st_size for p in out.iterdir() if p.is_file()}
+    return {"case": case, "format": fmt, "duration_s": sp.duration,
+            "repetitions": sum(1 for s in sp.segments if s.kind == "repetition"),
+            "distinct": len(sp.repetitions), "plan_s": t1 - t0, "write_s": t2 - t1,
+            "wall_s": t2 - t0, "timings_s": dict(sp.timings),
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+            "output_mb": size / 1e6, "files_mb": {k: v / 1e6 for k, v in files.items()}}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--cases", default="default,long,sine1000")
+    p.add_argument("--format", default="csv")
+    p.add_argument("--timeout", type=float, default=900.0)
+    p.add_argument("--one", help=argparse.SUPPRESS)
+    p.add_argument("--out", help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.one:
+        print(json.dumps(run_case(args.one, args.format, Path(args.out))))
+        return
+    print(f"bench_sessions: {platform.processor() or platform.machine()}, {os.cpu_count()}"
+          f" cores, {date.today()}, format {args.format}")
+    rows = []
+    for case in args.cases.split(","):
+        with tempfile.TemporaryDirectory() as tmp:
+            cmd = [sys.executable, __file__, "--one", case, "--format", args.format,
+                   "--out", str(Path(tmp) / "out")]
+            try:
+                res = subprocess.run(cmd, capture_output=True, text=True,
+                                     timeout=args.timeout, env={**os.environ,
+                                                                "MPLBACKEND": "Agg"})
+            except subprocess.TimeoutExpired:
+                print(f"{case}: not finished after {args.timeout:g} s")
+                continue
+            if res.returncode != 0:
+                print(f"{case}: failed: {res.stderr.strip().splitlines()[-1:]}")
+                continue
+            row = json.loads(res.stdout.strip().splitlines()[-1])
+            rows.append(row)
+            print(f"{case:9s} {row['duration_s'] / 60:6.1f} min, {row['repetitions']:5d} reps"
+                  f" ({row['distinct']} distinct): wall {row['wall_s']:7.1f} s (plan"
+                  f" {row['plan_s']:.1f}, write {row['write_s']:.1f}), peak RSS"
+                  f" {row['peak_rss_mb']:7.0f} MB, outputs {row['output_mb']:7.1f} MB")
+            print("          phases: " + ", ".join(f"{k} {v:.1f} s"
+                                                   for k, v in row["timings_s"].items()))
+    base = next((r for r in rows if r["case"] == "default"), None)
+    for r in rows:
+        if base is not None and r is not base:
+            print(f"{r['case']}: {r['wall_s'] / base['wall_s']:.2f} x the default session's"
+                  " wall time")
+
+
+if __name__ == "__main__":
+    main()
