@@ -59,7 +59,8 @@ def run_case(case: str, fmt: str, out: Path) -> dict:
     from prs3opt.outputs import write_session_plan
     from prs3opt.session import plan_session, session_from_dict
 
-    session = session_from_dict(session_dict(case), file=str(ROOT / f"configs/sessions/{case}.yaml"))
+    session = session_from_dict(session_dict(case),
+                                file=str(ROOT / f"configs/sessions/{case}.yaml"))
     t0 = time.perf_counter()
     sp = plan_session(session, progress=False)
     t1 = time.perf_counter()

@@ -1,7 +1,9 @@
 """The one writer: whole output folders replaced in one rename, single files atomically.
 
 Every command renders its files in memory (file name -> bytes) and hands them to
-:func:`write_folder`. The writer
+:func:`write_folder`; a table too large for memory (a long session's plan and setpoints) is
+written block by block into the same temporary folder (:meth:`FolderWriter.add_stream`).
+The writer
 
 1. checks the destination before any work (:func:`check_destination`): it must be a folder
    or not exist yet, must not lie under a file, must be creatable, and must hold only what
@@ -35,10 +37,10 @@ import shutil
 import sys
 import tempfile
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -412,6 +414,28 @@ class FolderWriter:
             self._deferred[name] = bytes(data)
             return
         self._write(self._staging_dir() / name, data)
+        self._files.append(name)
+        self.written[name] = self.target / name
+
+    def add_stream(self, name: str, write: Callable[[BinaryIO], None]) -> None:
+        """Add a file written block by block: ``write(f)`` writes into ``f``, the new file
+        opened (binary, buffered) in the temporary folder, which is flushed to the disk
+        after it; for a table too large to render in memory. Not for :data:`DEFERRED`
+        names. A failure (or a signal) inside ``write`` leaves the destination unchanged."""
+        _check_name(name)
+        if name in self._files or name in self._folders or name in self._deferred \
+                or name in DEFERRED:
+            raise ValueError(f"{name} added twice, or a deferred name")
+        path = self._staging_dir() / name
+        try:
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL
+                         | getattr(os, "O_CLOEXEC", 0), 0o666)
+            with os.fdopen(fd, "wb", buffering=1 << 20) as f:
+                write(f)
+                f.flush()
+                os.fsync(f.fileno())
+        except OSError as exc:
+            raise self._error(exc, name) from exc
         self._files.append(name)
         self.written[name] = self.target / name
 

@@ -98,8 +98,8 @@ def control_samples(problem: Any, trajectory: Any, rate: float
     return t, h, dh, ddh
 
 
-def stream_for(problem: Any, dense: Any, trajectory: Any = None
-               ) -> tuple[Setpoints, SafeStopEnvelope]:
+def stream_for(problem: Any, dense: Any, trajectory: Any = None, *, limits: Any = None,
+               safe_stop: bool = True) -> tuple[Setpoints, SafeStopEnvelope | None]:
     """The Ruckig setpoint stream of a densely verified trajectory, re-checked against the
     limits, and its worst-case safe stop.
 
@@ -112,6 +112,11 @@ def stream_for(problem: Any, dense: Any, trajectory: Any = None
     trajectory : JointTrajectory, PathTrajectory or SessionTrajectory, optional
         The trajectory itself: the stream then follows its states at the control rate's
         cycle times (:func:`control_samples`); default: the dense samples, interpolated.
+    limits : Limits, optional
+        The stream's limits (default :func:`stream_limits` of the problem's and ``dense``).
+    safe_stop : bool
+        Also compute the safe-stop envelope (default); False: None in its place (for a part
+        of a stream whose envelope is computed over the whole).
 
     Raises
     ------
@@ -120,7 +125,7 @@ def stream_for(problem: Any, dense: Any, trajectory: Any = None
     VerificationError
         When the stream violates a limit (it is then never exported).
     """
-    limits = stream_limits(problem.limits, dense)
+    limits = stream_limits(problem.limits, dense) if limits is None else limits
     robot = problem.robot
     if trajectory is not None:
         t, h, dh, ddh = control_samples(problem, trajectory, robot.config.drive.control_rate)
@@ -130,7 +135,7 @@ def stream_for(problem: Any, dense: Any, trajectory: Any = None
         sp = smooth_setpoints(robot, t, h, dh, ddh, load=problem.load, limits=limits,
                               seed=dense.q[0], angle_bounds=problem.rom,
                               ankle=ankle_track(problem, dense, trajectory, t))
-        stop = safe_stop_envelope(sp, limits=limits)
+        stop = safe_stop_envelope(sp, limits=limits) if safe_stop else None
     except Prs3Error as exc:
         if type(exc) is not Prs3Error:
             raise

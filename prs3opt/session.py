@@ -83,6 +83,13 @@ from prs3opt.ocp import OcpProblem, time_invariant_load
 from prs3opt.pipeline import stream_for
 from prs3opt.plan import Plan, dense_dataframe, plan_exercise, raised_backoff, solve_within_limits
 from prs3opt.progress import phase, scope, steps
+from prs3opt.session_assembly import (
+    direct_dense,
+    on_cycle,
+    session_dense,
+    session_slots,
+    session_stream,
+)
 from prs3opt.session_config import (
     MOVEMENTS,
     SessionConfig,
@@ -98,7 +105,7 @@ from prs3opt.session_trajectory import (
     segment_trajectory,
 )
 from prs3opt.units import platform_angles, to_deg
-from prs3opt.verify import Verification, verification_error, verify
+from prs3opt.verify import Verification, dense_margins, verification_error
 
 __all__ = [
     "MOVEMENTS",
@@ -265,6 +272,9 @@ class SessionPlan:
     safe_stop: Any
     planning_time: float = 0.0
     timings: dict[str, float] = field(default_factory=dict)
+    #: The session's parts between control cycles (``slots``) and how many of them were
+    #: sampled and streamed (the distinct ones; :mod:`prs3opt.session_assembly`).
+    parts: dict[str, int] = field(default_factory=dict)
 
     @property
     def exercise(self) -> SessionConfig:
@@ -593,9 +603,10 @@ def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
     limits = with_patient_limits(session_ex.limits_for(robot.limits), patient)
     ankle = ankle_target(patient, session.pivot or "platform", patient.ankle.axes is not None)
     t_verify = t_smooth = 0.0
+    n_stream = 0
     phase("joining the repetitions and the rests at rest")
     for rnd in range(SESSION_ROUNDS + 1):
-        segs = _timeline(session, jobs, planned, pose)
+        segs = _timeline(session, jobs, planned, pose, robot.config.drive.control_rate)
         problem = OcpProblem(
             robot=robot, reference=JoinedReference(segs), mode="track", limits=limits,
             rom=patient.angle_bounds(), load=load, stiffness=patient.ankle.stiffness,
@@ -605,8 +616,14 @@ def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
         phase(f"verifying the whole session ({segs[-1].start + segs[-1].duration:.1f} s) at"
               f" {session.rate / 1e3:g} kHz against every limit")
         t1 = time.perf_counter()
-        verification = verify(problem, SessionTrajectory(segs), session.rate,
-                              raise_on_violation=False)
+        slots = session_slots(segs, robot.config.drive.control_rate)
+        reuse = time_invariant_load(problem)  # else nothing recurs: the direct way
+        if reuse:
+            dense, n_dense = session_dense(problem, segs, slots, session.rate)
+        else:
+            dense, n_dense = direct_dense(problem, segs, slots, session.rate), len(slots)
+        verification = Verification(dense, dense_margins(dense, problem.limits, problem.rom,
+                                                         problem.ankle))
         t_verify += time.perf_counter() - t1
         failure = (verification_error(verification.violations, session.rate,
                                       "the whole session") if verification.violations else None)
@@ -614,7 +631,13 @@ def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
             t2 = time.perf_counter()
             phase("making the setpoint stream (Ruckig), re-checking it, and its safe stop")
             try:
-                sp, stop = stream_for(problem, verification.dense, SessionTrajectory(segs))
+                sp = stop = None
+                if reuse:
+                    sp, stop, n_stream = session_stream(problem, dense, segs, slots,
+                                                        stream=stream_for)
+                if sp is None or stop is None:
+                    sp, stop = stream_for(problem, dense, SessionTrajectory(segs))
+                    n_stream = len(slots)
             except VerificationError as exc:
                 failure = exc
             t_smooth += time.perf_counter() - t2
@@ -632,7 +655,8 @@ def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
                        tuple(RepetitionPlan(k, s, p) for (k, s), p in planned.items()),
                        problem, verification, sp, stop, time.perf_counter() - t_start,
                        {"plan_repetitions": t_plan, "verify_session": t_verify,
-                        "setpoints": t_smooth})
+                        "setpoints": t_smooth},
+                       parts={"slots": len(slots), "sampled": n_dense, "streamed": n_stream})
 
 
 #: Most re-plans of a session whose whole plan or stream passes a limit that its
@@ -641,17 +665,24 @@ SESSION_ROUNDS = 2
 
 
 def _timeline(session: SessionConfig, jobs: list, planned: dict[tuple[int, float], Plan],
-              pose: tuple[float, float, float]) -> tuple[Segment, ...]:
-    """The session's repetitions and rests, in order, joined at the rest pose."""
+              pose: tuple[float, float, float], rate: float) -> tuple[Segment, ...]:
+    """The session's repetitions and rests, in order, joined at the rest pose.
+
+    Every rest ends on a control cycle (``rate``, Hz; it is lengthened by less than one
+    cycle, and a rest of less than one cycle follows a repetition that would otherwise end
+    off the cycle), so that every repetition starts on a cycle: its setpoints are then the
+    same wherever it falls (:mod:`prs3opt.session_assembly`)."""
     segments: list[Segment] = []
     clock = ref_clock = 0.0
 
     def rest(duration: float) -> None:
         nonlocal clock, ref_clock
+        duration = on_cycle(clock + duration, rate) - clock
         if duration > 0:
             segments.append(Segment("rest", clock, duration, ref_clock, duration, pose=pose))
             clock += duration
             ref_clock += duration
+        clock = on_cycle(clock, rate)
 
     rest(session.rest_start_s)
     for idx, (k, scales, between, _ex) in enumerate(jobs):
@@ -662,7 +693,7 @@ def _timeline(session: SessionConfig, jobs: list, planned: dict[tuple[int, float
                     raise ConfigError(
                         f"{session.source}: items[{k}]: the patient's load depends on time, so"
                         " repetitions cannot share one plan; plan the exercise on its own")
-                rest(between)
+            rest(between if r > 0 else 0.0)
             segments.append(Segment("repetition", clock, plan.duration, ref_clock,
                                     plan.problem.reference.duration, item=k, repetition=r,
                                     scale=s, plan=plan, pose=pose))

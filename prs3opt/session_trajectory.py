@@ -107,10 +107,13 @@ class SessionTrajectory:
 @dataclass(frozen=True, eq=False)
 class JoinedReference(Reference):
     """The items' references and the rests, one after the other (no junction check: every
-    part starts and ends at the common rest pose, at rest, as the session checks)."""
+    part starts and ends at the common rest pose, at rest, as the session checks).
+    ``rest_offset``: the rests' height offset, m (default: the first repetition's at its
+    start; needed for a part of a session that holds no repetition)."""
 
     segments: tuple[Segment, ...]
     duration: float = field(init=False)
+    rest_offset: float | None = None
 
     def __post_init__(self) -> None:
         last = self.segments[-1]
@@ -139,6 +142,8 @@ class JoinedReference(Reference):
 
     @property
     def _rest_offset(self) -> float:  # the rests': the first repetition's at its start
+        if self.rest_offset is not None:
+            return float(self.rest_offset)
         ref = next(self._part(s) for s in self.segments if s.plan is not None)
         return float(ref.height_offset(np.array([0.0]))[0])
 

@@ -98,10 +98,13 @@ def dense_grid(duration: float, rate: float = 1000.0) -> np.ndarray:
     return np.linspace(0.0, duration, max(n, 2))
 
 
-def sample_dense(problem: OcpProblem, trajectory, rate: float = 1000.0) -> DenseTrajectory:
-    """Sample a trajectory and recompute every model quantity on the dense grid."""
+def sample_dense(problem: OcpProblem, trajectory, rate: float = 1000.0, *,
+                 times: np.ndarray | None = None) -> DenseTrajectory:
+    """Sample a trajectory and recompute every model quantity on the dense grid
+    (:func:`dense_grid`, or the given ``times``, s, e.g. a session's grid made of its
+    parts' grids)."""
     robot = problem.robot
-    t = dense_grid(trajectory.duration, rate)
+    t = dense_grid(trajectory.duration, rate) if times is None else np.asarray(times, float)
     q, dq, ddq, dddq = trajectory.sample(t)
     progress = trajectory.progress(t)
     q_ref = problem.reference.evaluate(progress)[0]

@@ -477,15 +477,15 @@ def test_a_session_replans_the_repetition_whose_stream_passes_a_limit(tmp_path,
 
     real, calls = session.stream_for, []
 
-    def failing_once(problem, dense, trajectory=None):
+    def failing_once(problem, dense, trajectory=None, **kwargs):
         calls.append(trajectory)
         if len(calls) == 1:  # inside the repetition (the session rests 1 s first)
             raise _failure("platform_speed", 1.3, 1e-4, SPEED, "rad/s")
-        return real(problem, dense, trajectory)
+        return real(problem, dense, trajectory, **kwargs)
 
     monkeypatch.setattr(session, "stream_for", failing_once)
     sp = session.plan_session(_session(tmp_path), progress=False)
-    assert len(calls) == 2
+    assert len(calls) >= 2  # failed, re-planned, streamed again (part by part)
     (rep,) = sp.repetitions
     assert [(r["limit"], r["check"]) for r in rep.plan.backoff.raised
             if r["check"] == "session"] == [("platform_speed", "session")]
@@ -507,7 +507,7 @@ def test_a_session_that_cannot_be_replanned_names_the_item(tmp_path, monkeypatch
     import prs3opt.session as session
     from prs3opt.exceptions import VerificationError
 
-    def failing(problem, dense, trajectory=None):
+    def failing(problem, dense, trajectory=None, **kwargs):
         raise _failure("drive_thrust", time, 1.0, 30.0)  # no OCP row: not re-planned
 
     monkeypatch.setattr(session, "stream_for", failing)

@@ -136,7 +136,10 @@ def test_session_timeline_has_the_warmup_and_the_rests(small_plan) -> None:
     assert len(sp.repetitions) == 4
     assert reps[1].plan is reps[2].plan
     rests = sum(s.duration for s in sp.segments if s.kind == "rest")
-    assert rests == pytest.approx(0.5 + 0.25 + 0.25 + 1.0 + 0.5 + 0.5)
+    # each rest after a repetition ends on the next control cycle (1 ms): lengthened by
+    # less than a cycle
+    written = 0.5 + 0.25 + 0.25 + 1.0 + 0.5 + 0.5
+    assert written <= rests < written + len(reps) * 1e-3
     assert sp.duration == pytest.approx(rests + sum(s.plan.duration for s in reps))
     # the warm-up repetition of item 1 reaches half its plantarflexion (12 deg)
     d = sp.dense

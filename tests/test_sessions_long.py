@@ -39,3 +39,129 @@ def test_circumduction_turns_reach_the_prescribed_range(turns: int) -> None:
     period = 2 * math.pi * sb / math.radians(20)
     full = (np.abs(r - 1.0) < 1e-9).sum() * (t[1] - t[0])
     assert full == pytest.approx(turns * period, rel=2e-3)
+
+
+# ---------------------------------------------------------------------- assembled = direct
+QUICK = {"name": "quick", "robot": "paper", "mode": "shaped",
+         "reference": {"type": "sequence", "parts": [
+             {"type": "ramp", "duration": 0.8, "to": [0.0, 0.0, 0.12]},
+             {"type": "ramp", "duration": 0.8, "to": [0.0, 0.0, 0.0]}]}}
+SHORT = {
+    "name": "short", "patient": "default", "warmup_percent": [50],
+    "rest_start_s": 0.3, "rest_between_items_s": 0.4, "rest_end_s": 0.3, "intervals": 30,
+    "items": [
+        # back to back: the repetitions are joined by rests of less than one cycle
+        {"exercise": QUICK, "repetitions": 4, "rest_between_s": 0.0},
+        {"movement": "inversion_eversion", "inversion_deg": 6, "eversion_deg": 4,
+         "speed_deg_s": 25, "hold_s": 0.2, "repetitions": 3, "rest_between_s": 0.25},
+    ],
+}
+
+
+@pytest.fixture(scope="module")
+def short_session():
+    from prs3opt.session import plan_session, session_from_dict
+
+    return plan_session(session_from_dict(SHORT), progress=False)
+
+
+def _close(a: np.ndarray, b: np.ndarray, what: str) -> None:
+    scale = max(1.0, float(np.abs(b).max()))
+    assert a.shape == b.shape, what
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * scale, err_msg=what)
+
+
+def test_every_repetition_starts_on_a_control_cycle(short_session) -> None:
+    sp = short_session
+    rate = sp.problem.robot.config.drive.control_rate
+    for seg in sp.segments:
+        if seg.kind == "repetition":
+            assert abs(seg.start * rate - round(seg.start * rate)) < 1e-6
+    ends = [s.start + s.duration for s in sp.segments[:-1]]
+    starts = [s.start for s in sp.segments[1:]]
+    np.testing.assert_allclose(ends, starts, atol=1e-9)
+    # the rests lengthen the session by less than one cycle per join
+    rests = [s for s in sp.segments if s.kind == "rest"]
+    assert len(rests) == 2 + 1 + 3 + 2  # start, item gap, end; 3 + 2 between repetitions
+    assert sp.parts["sampled"] < sp.parts["slots"]
+    assert sp.parts["streamed"] < sp.parts["slots"]
+
+
+def test_assembled_session_equals_the_direct_computation(short_session) -> None:
+    """Each distinct part sampled once and copied = every sample of the session computed
+    from the whole session's trajectory (the same grid), to 1e-12."""
+    from prs3opt.session_assembly import direct_dense, session_dense, session_slots
+    from prs3opt.session_trajectory import SessionTrajectory
+
+    sp = short_session
+    segs, problem, rate = sp.segments, sp.problem, sp.session.rate
+    slots = session_slots(segs, problem.robot.config.drive.control_rate)
+    assembled, sampled = session_dense(problem, segs, slots, rate)
+    assert sampled < len(slots)
+    every, n_every = session_dense(problem, segs, slots, rate, reuse=False)
+    assert n_every == len(slots)
+    direct = direct_dense(problem, segs, slots, rate)
+    assert np.diff(direct.t).max() <= 1.0 / rate + 1e-12
+    for f in ("t", "q", "dq", "ddq", "x", "y", "gamma", "H", "dH", "ddH", "omega", "F",
+              "theta", "cone", "root_argument", "condition", "q_ref", "progress", "ankle",
+              "ankle_offset"):
+        _close(getattr(assembled, f), getattr(every, f), f)
+        _close(getattr(assembled, f), getattr(direct, f), f)
+    # the jerks are piecewise constant in time (a cubic's) or jump where the path crosses
+    # a junction of the reference: they agree but at a sample on such a jump, where the
+    # two are its one-sided values, within 1e-12 s of the sample
+    traj = SessionTrajectory(segs)
+    for j, f in ((3, "dddq"), (3, "dddH")):
+        a, b = getattr(assembled, f), getattr(direct, f)
+        scale = max(1.0, float(np.abs(b).max()))
+        off = np.flatnonzero(np.abs(a - b).max(axis=1) > 1e-12 * scale)
+        assert off.size <= 4, f
+        for n in off:
+            sides = [traj.sample(np.array([direct.t[n] + h]))[j][0] for h in (-1e-12, 1e-12)]
+            if f == "dddH":
+                continue  # its one-sided values need the slider map; dddq's prove the point
+            assert min(np.abs(a[n] - s).max() for s in sides) < 1e-6 * scale, f
+    # the session's margins are the direct computation's
+    from prs3opt.verify import dense_margins
+
+    got = sp.verification.margins
+    want = dense_margins(direct, problem.limits, problem.rom, problem.ankle)
+    assert got.keys() == want.keys()
+    for k in want:
+        assert got[k].value == pytest.approx(want[k].value, rel=1e-12, abs=1e-15), k
+
+
+def test_assembled_stream_equals_the_direct_stream(short_session) -> None:
+    from prs3opt.pipeline import stream_for
+    from prs3opt.session_assembly import session_slots
+    from prs3opt.session_trajectory import SessionTrajectory
+
+    sp = short_session
+    slots = session_slots(sp.segments, sp.setpoints.rate)
+
+    def slot_at(t: float):
+        return next(s for s in reversed(slots) if s.start <= t + 1e-9)
+
+    direct, stop = stream_for(sp.problem, sp.dense, SessionTrajectory(sp.segments))
+    got = sp.setpoints
+    assert got.lagging == 0 and direct.lagging == 0
+    for f in ("t", "H", "dH", "ddH", "F", "thrust", "q", "dq", "ddq"):
+        _close(getattr(got, f), getattr(direct, f), f)
+    # the cycle jerk is (ddH[k+1] - ddH[k]) * rate: ddH's 1e-12 agreement, times 2 rate
+    bound = 2e-12 * max(1.0, float(np.abs(direct.ddH).max())) * direct.rate
+    assert np.abs(got.dddH - direct.dddH).max() <= bound
+    assert got.margins.keys() == direct.margins.keys()
+    for k, m in direct.margins.items():
+        tol = bound if "jerk" in k else 1e-12 * max(1.0, abs(m.value))
+        assert abs(got.margins[k].value - m.value) <= tol, k
+        # copies of one part tie to rounding: the worst sample may be in either copy, at
+        # the same time within it
+        a, b = slot_at(got.margins[k].time), slot_at(m.time)
+        assert a.key == b.key, k
+        assert got.margins[k].time - a.start == pytest.approx(m.time - b.start, abs=1e-9), k
+    for k in ("slider_max", "slider_rms", "angle_max", "angle_rms"):
+        np.testing.assert_allclose(getattr(got.deviation, k), getattr(direct.deviation, k),
+                                   rtol=1e-9, atol=1e-15)
+    assert sp.safe_stop.duration == pytest.approx(stop.duration, rel=1e-12)
+    assert sp.safe_stop.distance == pytest.approx(stop.distance, rel=1e-12)
+    assert sp.safe_stop.samples == stop.samples == got.t.size

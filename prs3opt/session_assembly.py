@@ -1,0 +1,299 @@
+"""A session assembled from its distinct parts: each computed once, copied where it recurs.
+
+A session (:mod:`prs3opt.session`) repeats a few distinct repetitions many times, joined at
+rest at one pose. Its timeline puts every repetition's start on a control cycle
+(:func:`on_cycle`), so that it can be cut into *slots* (:func:`session_slots`): a repetition
+with the rest up to the next cycle after its end, or a rest of whole cycles. Two slots with
+the same parts (the same plan, the same rest) are the same motion on their own clocks, and
+every slot starts and ends at rest at the rest pose, so that:
+
+* the dense samples of the session (:func:`session_dense`) are each distinct slot's
+  samples (:func:`prs3opt.verify.sample_dense` on the slot's own grid, every model quantity
+  evaluated once per distinct slot) copied to each of its occurrences, with the time and
+  the reference's progress shifted; the session's grid is the slots' grids joined, at
+  least the session's rate everywhere, and every limit is judged on the whole, joins
+  included (:func:`prs3opt.verify.dense_margins`);
+* the setpoint stream (:func:`session_stream`) is each distinct slot's Ruckig stream, made
+  and re-checked once from rest, copied likewise: a stream that follows its plan exactly
+  (no lagging cycle) ends at rest on the slot's last state, which is the state the next slot
+  starts from; that is checked at every join (:data:`STATE_TOLERANCE`), and the stream is
+  made the direct way, over the whole session, where it does not hold. The safe stop is
+  computed from every setpoint of the assembled stream.
+
+With a load that depends on time (a wrench over the session's clock) nothing recurs, and the
+session is computed the direct way (:func:`direct_dense`, and the stream over the whole).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from prs3opt.exceptions import VerificationError
+from prs3opt.limits import Margin
+from prs3opt.session_trajectory import JoinedReference, Segment, SessionTrajectory
+from prs3opt.verify import DenseTrajectory, dense_grid, sample_dense, with_ankle
+
+__all__ = ["STATE_TOLERANCE", "Slot", "on_cycle", "session_slots", "slot_problem",
+           "direct_dense", "session_dense", "session_stream", "merge_margins"]
+
+#: Largest difference (m, m/s, m/s^2) between a slot's last setpoint and the next slot's
+#: first accepted for the copies to be exact: both are the rest state, computed twice.
+STATE_TOLERANCE = 1e-12
+
+
+def on_cycle(t: float, rate: float) -> float:
+    """The first control-cycle time k / rate at or after ``t`` (s; within 1e-6 of a cycle
+    counts as on it)."""
+    n = t * rate
+    k = round(n)
+    if abs(n - k) > 1e-6:
+        k = math.ceil(n)
+    return k / rate
+
+
+@dataclass(frozen=True)
+class Slot:
+    """A part of the session between two control cycles, at rest at both ends.
+
+    Attributes
+    ----------
+    key : tuple
+        Equal for slots with the same parts (the same plans and rests, on their own clock).
+    start, duration : float
+        On the session clock, s: k / rate and n / rate for whole cycles k and n (the
+        duration the same float wherever the slot recurs).
+    ref_start : float
+        On the joined reference's clock, s.
+    segments : tuple of Segment
+        The slot's parts on its own clock (from 0).
+    """
+
+    key: tuple
+    start: float
+    duration: float
+    ref_start: float
+    segments: tuple[Segment, ...]
+
+
+def _cycle(t: float, rate: float) -> int:
+    return round(on_cycle(t, rate) * rate)
+
+
+def session_slots(segments: tuple[Segment, ...], rate: float) -> tuple[Slot, ...]:
+    """The session's timeline cut at every repetition's start and at the first control
+    cycle (``rate``, Hz) after each repetition's end."""
+    end = segments[-1].start + segments[-1].duration
+    cuts = {0, _cycle(end, rate)}
+    for s in segments:
+        if s.kind == "repetition":
+            cuts |= {_cycle(s.start, rate), _cycle(s.start + s.duration, rate)}
+    cuts_s = sorted(cuts)
+    slots = []
+    for a, b in zip(cuts_s[:-1], cuts_s[1:], strict=True):
+        lo, hi = a / rate, b / rate
+        parts, key = [], []
+        ref0 = None
+        for s in segments:
+            s0, s1 = max(s.start, lo), min(s.start + s.duration, hi)
+            if s1 - s0 <= 1e-12 * max(1.0, hi):
+                continue
+            ref_at = s.ref_start + (s0 - s.start if s.plan is None else 0.0)
+            ref0 = ref_at if ref0 is None else ref0
+            local = dataclasses.replace(
+                s, start=s0 - lo, duration=s1 - s0 if s.plan is None else s.duration,
+                ref_start=ref_at - ref0,
+                ref_duration=(s1 - s0) if s.plan is None else s.ref_duration)
+            parts.append(local)
+            key.append((s.kind, id(s.plan), s.scale, round(local.start, 9),
+                        round(local.duration, 9)))
+        if not parts:
+            continue
+        slots.append(Slot((b - a, *key), lo, (b - a) / rate, float(ref0), tuple(parts)))
+    return tuple(slots)
+
+
+def _rest_offset(segments: tuple[Segment, ...]) -> float:
+    """The rests' height offset of the whole session (its first repetition's at its start)."""
+    ref = next((s.plan.problem.reference for s in segments if s.plan is not None), None)
+    return 0.0 if ref is None else float(ref.height_offset(np.array([0.0]))[0])
+
+
+def slot_problem(problem: Any, slot: Slot, rest_offset: float) -> Any:
+    """The session's problem with the slot's own reference (its parts on its own clock)."""
+    return dataclasses.replace(problem, reference=JoinedReference(slot.segments,
+                                                                  rest_offset=rest_offset))
+
+
+def _grid(slot: Slot, rate: float) -> np.ndarray:
+    return dense_grid(slot.duration, rate)
+
+
+def _shifted(d: DenseTrajectory, slot: Slot, keep: slice) -> dict[str, np.ndarray | None]:
+    out = {}
+    for f in dataclasses.fields(d):
+        v = getattr(d, f.name)
+        if v is None:
+            out[f.name] = None
+            continue
+        v = v[keep]
+        if f.name == "t":
+            v = v + slot.start
+        elif f.name == "progress":
+            v = v + slot.ref_start
+        out[f.name] = v
+    return out
+
+
+def _join(parts: list[dict[str, np.ndarray | None]]) -> DenseTrajectory:
+    names = [f.name for f in dataclasses.fields(DenseTrajectory)]
+    return DenseTrajectory(**{n: None if parts[0][n] is None else
+                              np.concatenate([p[n] for p in parts]) for n in names})
+
+
+def _keep(i: int, n: int) -> slice:
+    """Each slot's samples but its last (the next slot's first), the last slot's all."""
+    return slice(None) if i == n - 1 else slice(0, -1)
+
+
+def session_dense(problem: Any, segments: tuple[Segment, ...], slots: tuple[Slot, ...],
+                  rate: float, *, reuse: bool = True) -> tuple[DenseTrajectory, int]:
+    """The whole session's dense samples, each distinct slot sampled once.
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        The session's problem (its reference the joined one).
+    segments, slots
+        The timeline and its slots (:func:`session_slots`).
+    rate : float
+        Dense rate, Hz.
+    reuse : bool
+        False: sample every slot, recurring or not (for the proof that copies are exact).
+
+    Returns
+    -------
+    DenseTrajectory, int
+        The samples (with the patient's ankle, :func:`prs3opt.verify.with_ankle`) and the
+        number of slots sampled.
+    """
+    offset = _rest_offset(segments)
+    cache: dict[tuple, DenseTrajectory] = {}
+    parts = []
+    for i, slot in enumerate(slots):
+        key = slot.key if reuse else (i,)
+        if key not in cache:
+            sub = slot_problem(problem, slot, offset)
+            cache[key] = with_ankle(sub, sample_dense(sub, SessionTrajectory(slot.segments),
+                                                      rate, times=_grid(slot, rate)))
+        parts.append(_shifted(cache[key], slot, _keep(i, len(slots))))
+    return _join(parts), len(cache)
+
+
+def direct_dense(problem: Any, segments: tuple[Segment, ...], slots: tuple[Slot, ...],
+                 rate: float) -> DenseTrajectory:
+    """The whole session's dense samples computed the direct way: every sample of the
+    session's grid (the slots' grids joined) from the whole session's trajectory."""
+    times = np.concatenate([_grid(s, rate)[_keep(i, len(slots))] + s.start
+                            for i, s in enumerate(slots)])
+    return with_ankle(problem, sample_dense(problem, SessionTrajectory(segments), rate,
+                                            times=times))
+
+
+def merge_margins(parts: list[tuple[dict[str, Margin], float, int]]) -> dict[str, Margin]:
+    """Every limit's smallest margin over parts checked on their own: (margins, time
+    offset s, sample offset) each, in time order; the earliest worst sample wins a tie, and
+    the counts of samples beyond the bound add up."""
+    out: dict[str, Margin] = {}
+    for margins, dt, di in parts:
+        for name, m in margins.items():
+            m = dataclasses.replace(m, time=m.time + dt, index=m.index + di)
+            old = out.get(name)
+            if old is None or m.margin < old.margin:
+                out[name] = dataclasses.replace(m, count=m.count + (old.count if old else 0))
+            else:
+                out[name] = dataclasses.replace(old, count=old.count + m.count)
+    return out
+
+
+def session_stream(problem: Any, dense: DenseTrajectory, segments: tuple[Segment, ...],
+                   slots: tuple[Slot, ...], *, reuse: bool = True,
+                   stream: Callable[..., Any] | None = None) -> tuple[Any, Any, int]:
+    """The session's verified setpoint stream and safe stop, each distinct slot streamed
+    once; None (and the slots streamed) where a slot's stream lags its plan or its ends are
+    not the rest state of its neighbours (then the stream is made over the whole session).
+
+    ``stream``: the function making a stream (default
+    :func:`prs3opt.pipeline.stream_for`).
+
+    Returns
+    -------
+    Setpoints or None, SafeStopEnvelope or None, int
+    """
+    from prs3opt.pipeline import stream_for, stream_limits
+
+    stream = stream or stream_for
+    from prs3opt.stream import Setpoints, safe_stop_envelope
+    from prs3opt.stream.setpoints import Deviation
+
+    limits = stream_limits(problem.limits, dense)
+    offset = _rest_offset(segments)
+    cache: dict[tuple, Any] = {}
+    for i, slot in enumerate(slots):
+        key = slot.key if reuse else (i,)
+        if key in cache:
+            continue
+        sub = slot_problem(problem, slot, offset)
+        traj = SessionTrajectory(slot.segments)
+        grid = _grid(slot, 1000.0)
+        d = with_ankle(sub, sample_dense(sub, traj, 1000.0, times=grid[[0, -1]]))
+        try:
+            sp, _stop = stream(sub, d, traj, limits=limits, safe_stop=False)
+        except VerificationError as exc:  # on the session's clock
+            raise type(exc)(f"the part of the session from {slot.start:.3f} s: {exc}",
+                            violations=[{**v, "time": v["time"] + slot.start}
+                                        if v.get("time") is not None else v
+                                        for v in exc.violations]) from None
+        if sp.lagging or sp.deviation.extra_time > 1e-9:
+            return None, None, len(cache) + 1
+        cache[key] = sp
+    n = len(slots)
+    streams = [cache[s.key if reuse else (i,)] for i, s in enumerate(slots)]
+    for a, b in zip(streams[:-1], streams[1:], strict=True):
+        last = np.concatenate([a.H[-1], a.dH[-1], a.ddH[-1]])
+        first = np.concatenate([b.H[0], b.dH[0], b.ddH[0]])
+        if np.abs(last - first).max() > STATE_TOLERANCE or np.abs(first[3:]).max() > \
+                STATE_TOLERANCE:
+            return None, None, len(cache)
+    fields = ("H", "dH", "ddH", "dddH", "F", "thrust", "q", "dq", "ddq")
+    cat = {f: np.concatenate([getattr(sp, f)[_keep(i, n)] for i, sp in enumerate(streams)])
+           for f in fields}
+    t = np.concatenate([sp.t[_keep(i, n)] + slot.start
+                        for i, (sp, slot) in enumerate(zip(streams, slots, strict=True))])
+    offsets = np.cumsum([0] + [sp.t.size - 1 for sp in streams[:-1]])
+    margins = merge_margins([(sp.margins, slot.start, int(o)) for sp, slot, o in
+                             zip(streams, slots, offsets, strict=True)])
+    count = [sp.t.size for sp in streams]
+    total = float(t.size)
+
+    def rms(name: str) -> np.ndarray:
+        # the joins' samples are at rest on the plan (deviation 0), counted once in the whole
+        return np.sqrt(sum(c * np.square(getattr(sp.deviation, name))
+                           for c, sp in zip(count, streams, strict=True)) / total)
+
+    dev = Deviation(
+        slider_max=np.max([sp.deviation.slider_max for sp in streams], axis=0),
+        slider_rms=rms("slider_rms"), z_max=max(sp.deviation.z_max for sp in streams),
+        z_rms=float(rms("z_rms")),
+        angle_max=np.max([sp.deviation.angle_max for sp in streams], axis=0),
+        angle_rms=rms("angle_rms"), extra_time=streams[-1].deviation.extra_time)
+    first = streams[0]
+    sp = Setpoints(t, cat["H"], cat["dH"], cat["ddH"], cat["dddH"], cat["F"], cat["thrust"],
+                   cat["q"], cat["dq"], cat["ddq"], dev, margins, first.rate, first.limits,
+                   first.load, lagging=0)
+    return sp, safe_stop_envelope(sp, limits=limits), len(cache)
