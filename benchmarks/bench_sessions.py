@@ -4,6 +4,7 @@ Cases, each planned and written (``prs3opt session`` without the PDF) in a fresh
 that its peak memory is its own:
 
 * ``default``: configs/sessions/default.yaml as shipped (about 64 s of motion);
+* ``mid``: the same items at 40/30/20 repetitions (about 10 min);
 * ``long``: the same items at 100/100/50 repetitions (about 26 min);
 * ``sine1000``: one item, a 2 s sine of 0.2 rad in beta (faded in and out over 0.5 s, so
   that it starts and ends at rest), 1000 repetitions back to back (about 33 min).
@@ -12,7 +13,7 @@ For each: wall time (planning + writing), the phases' times, peak resident memor
 process (``resource.getrusage(RUSAGE_SELF).ru_maxrss``) and the size of the output folder.
 
 Run: ``MPLBACKEND=Agg .venv/bin/python benchmarks/bench_sessions.py [--format csv|parquet]
-[--cases default,long,sine1000] [--timeout 900]``.
+[--cases default,mid,long,sine1000] [--timeout 900]``.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from pathlib import Path
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-LONG_REPETITIONS = (100, 100, 50)
+LONG_REPETITIONS = {"mid": (40, 30, 20), "long": (100, 100, 50)}
 
 
 def session_dict(case: str) -> dict:
@@ -39,10 +40,10 @@ def session_dict(case: str) -> dict:
     base = yaml.safe_load((ROOT / "configs/sessions/default.yaml").read_text())
     if case == "default":
         return base
-    if case == "long":
-        items = [{**it, "repetitions": n} for it, n in zip(base["items"], LONG_REPETITIONS,
-                                                            strict=True)]
-        return {**base, "name": "long", "items": items}
+    if case in LONG_REPETITIONS:
+        items = [{**it, "repetitions": n} for it, n in zip(base["items"],
+                                                            LONG_REPETITIONS[case], strict=True)]
+        return {**base, "name": case, "items": items}
     if case == "sine1000":
         sine = {"name": "sine2s", "robot": "paper", "mode": "shaped",
                 "reference": {"type": "sine", "amplitude": [0.0, 0.0, 0.2], "period": 2.0,
@@ -64,17 +65,14 @@ def run_case(case: str, fmt: str, out: Path) -> dict:
     t0 = time.perf_counter()
     sp = plan_session(session, progress=False)
     t1 = time.perf_counter()
-    kwargs = {"format": fmt} if fmt != "csv-legacy" else {}
-    try:
-        write_session_plan(sp, out, pdf=False, **kwargs)
-    except TypeError:  # a version without the format option
-        write_session_plan(sp, out, pdf=False)
+    write_session_plan(sp, out, pdf=False, format=fmt)
     t2 = time.perf_counter()
     size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
     files = {p.name: p.stat().st_size for p in out.iterdir() if p.is_file()}
     return {"case": case, "format": fmt, "duration_s": sp.duration,
             "repetitions": sum(1 for s in sp.segments if s.kind == "repetition"),
-            "distinct": len(sp.repetitions), "plan_s": t1 - t0, "write_s": t2 - t1,
+            "distinct": len(sp.repetitions), "parts": dict(sp.parts), "plan_s": t1 - t0,
+            "write_s": t2 - t1,
             "wall_s": t2 - t0, "timings_s": dict(sp.timings),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
             "output_mb": size / 1e6, "files_mb": {k: v / 1e6 for k, v in files.items()}}
@@ -82,7 +80,7 @@ def run_case(case: str, fmt: str, out: Path) -> dict:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--cases", default="default,long,sine1000")
+    p.add_argument("--cases", default="default,mid,long,sine1000")
     p.add_argument("--format", default="csv")
     p.add_argument("--timeout", type=float, default=900.0)
     p.add_argument("--one", help=argparse.SUPPRESS)

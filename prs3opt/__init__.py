@@ -33,6 +33,7 @@ from prs3opt.motion import Motion
 from prs3opt.outputs import write_plan, write_robot_plan
 from prs3opt.pipeline import RobotPlan, prepare
 from prs3opt.plan import Plan, plan_exercise
+from prs3opt.tables import read_plan, read_setpoints
 
 #: The installed distribution's version (pyproject.toml).
 __version__ = version("prs3opt")
@@ -66,6 +67,8 @@ __all__ = [
     "load_robot_config",
     "plan_exercise",
     "prepare",
+    "read_plan",
+    "read_setpoints",
     "write_plan",
     "write_robot_plan",
 ]

@@ -27,6 +27,7 @@ SIGTERM) leaves ``out`` as it was, stops its workers and leaves no temporary fol
 from __future__ import annotations
 
 import csv
+import dataclasses
 import glob
 import io
 import json
@@ -238,7 +239,7 @@ def _plan_job(job: BatchJob, diag: Any) -> tuple[dict[str, Any], dict[str, bytes
         if patient:
             cfg = cfg.model_copy(update={"patient": patient})
         sp = plan_session(cfg, intervals=job.options.get("intervals"), progress=False)
-        files = session_files(sp, diagnostics=diag)
+        files = session_files(sp, diagnostics=diag, format=job.options.get("format", "csv"))
     else:
         from prs3opt.exercise import load_exercise
         from prs3opt.pipeline import prepare
@@ -247,7 +248,8 @@ def _plan_job(job: BatchJob, diag: Any) -> tuple[dict[str, Any], dict[str, bytes
         if patient:
             ex = ex.model_copy(update={"patient": patient})
         opts = {k: v for k, v in job.options.items() if k in ("intervals", "mode")}
-        files = exercise_files(prepare(ex, **opts), diagnostics=diag)
+        files = exercise_files(prepare(ex, **opts), diagnostics=diag,
+                               format=job.options.get("format", "csv"))
     return json.loads(files["report.json"]), files
 
 
@@ -316,7 +318,8 @@ def _stop_workers(ex: ProcessPoolExecutor) -> None:
 def plan_batch(targets: str | Path | Sequence[str | Path], out_dir: str | Path, *,
                workers: int | None = None, scheduler: str | None = None,
                patients: Sequence[str] = (), intervals: int | None = None,
-               mode: str | None = None, progress: bool = True) -> BatchResult:
+               mode: str | None = None, progress: bool = True, format: str = "csv"
+               ) -> BatchResult:
     """Plan every exercise, session and programme file of ``targets`` in parallel.
 
     Each job's files go into ``out_dir/NAME/`` (plan.csv, setpoints.csv, report.json,
@@ -339,6 +342,8 @@ def plan_batch(targets: str | Path | Sequence[str | Path], out_dir: str | Path, 
         OCP intervals (exercises; per repetition for sessions).
     mode : str, optional
         Override the exercises' mode.
+    format : str
+        The tables' format, ``csv`` or ``parquet`` (:mod:`prs3opt.tables`).
     progress : bool
         Report each job as it ends to the installed :class:`~prs3opt.progress.Progress`
         (the command line's), or, when none is installed, to a live bar on a terminal
@@ -355,17 +360,22 @@ def plan_batch(targets: str | Path | Sequence[str | Path], out_dir: str | Path, 
     """
     with scope("batch", progress):
         return _plan_batch(targets, Path(out_dir), workers=workers, scheduler=scheduler,
-                           patients=patients, intervals=intervals, mode=mode)
+                           patients=patients, intervals=intervals, mode=mode, format=format)
 
 
 def _plan_batch(targets: str | Path | Sequence[str | Path], out: Path, *,
                 workers: int | None, scheduler: str | None, patients: Sequence[str],
-                intervals: int | None, mode: str | None) -> BatchResult:
+                intervals: int | None, mode: str | None, format: str = "csv") -> BatchResult:
     """:func:`plan_batch`, reporting each job to the installed progress as it ends."""
     from prs3opt.io import FolderWriter
+    from prs3opt.tables import table_name
 
+    table_name("plan", format)  # an unknown format, before any work
     t0 = time.perf_counter()
     jobs = jobs_for(targets, patients=patients, intervals=intervals, mode=mode)
+    if format != "csv":
+        jobs = [dataclasses.replace(j, options={**j.options, "format": format})
+                if j.kind != "invalid" else j for j in jobs]
     records: dict[str, dict[str, Any]] = {}
     with FolderWriter(out, command="batch") as writer:
         with executor(workers, scheduler) as (ex, what, n):

@@ -56,16 +56,18 @@ __all__ = [
 
 #: Longest duration of anything (a part, a rest, a whole exercise or session), s: 2 h.
 MAX_DURATION_S = 7200.0
-#: Most samples of a grid (motion samples, dense check, setpoint stream): 66 min at 1 kHz. A
-#: whole-session dense check holds a few kB per sample today (issue 15), so this keeps the
-#: largest one within the machine's memory; an hour-long session fits.
+#: Most samples of a grid (motion samples, dense check, setpoint stream): 66 min at 1 kHz; an
+#: hour-long session fits. A session is held as its distinct parts (issue 15,
+#: :mod:`prs3opt.session_assembly`); its whole-session checks read one column of the
+#: session at a time (about 40 MB per million samples).
 MAX_SAMPLES = 4_000_000
 #: Fewest and most OCP intervals.
 MIN_INTERVALS, MAX_INTERVALS = 10, 4000
 #: Most repetitions of an exercise file's reference.
 MAX_REPETITIONS = 1000
-#: Most repetitions of a session item.
-MAX_ITEM_REPETITIONS = 200
+#: Most repetitions of a session item (as of an exercise file: a session plans each
+#: distinct repetition once, so its cost does not grow with them).
+MAX_ITEM_REPETITIONS = 1000
 #: Most parts of one reference, counting nested sequences' parts.
 MAX_PARTS = 1000
 #: Most items of a session.

@@ -58,6 +58,7 @@ from prs3opt.exceptions import (
     WorkspaceError,
 )
 from prs3opt.interrupts import Interrupted, handlers
+from prs3opt.tables import FORMATS
 
 __all__ = ["main", "build_parser"]
 
@@ -263,7 +264,8 @@ def _write_plan_command(args: argparse.Namespace, servo: bool) -> int:
     ex, opts = _plan_options(args)
     with _progress(args, f"{args.command} {ex.name}"):
         rp = prepare(ex, servo=servo, **opts)
-        written = write_robot_plan(rp, _out(args), diagnostics=args.diagnostics)
+        written = write_robot_plan(rp, _out(args), diagnostics=args.diagnostics,
+                                   format=args.format)
     _print_plan_summary(args, rp, written)
     if rp.servo is not None and not rp.servo.ok:
         args.refusal = ("servo: the design does not meet its target or a drive saturates;"
@@ -300,7 +302,7 @@ def cmd_session(args: argparse.Namespace) -> int:
     with _progress(args, f"session {session.name}"):
         sp = plan_session(session, intervals=intervals)
         written = write_session_plan(sp, _out(args), pdf=not args.no_pdf,
-                                     diagnostics=args.diagnostics)
+                                     diagnostics=args.diagnostics, format=args.format)
     rep = session_report(sp)
     def count(n: int, word: str) -> str:
         return f"{n} {word}" if n == 1 else f"{n} {word}s"
@@ -342,7 +344,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
     with _progress(args, "batch"):
         result = plan_batch(args.targets, _out(args), workers=workers,
                             scheduler=scheduler, patients=args.patient or (),
-                            intervals=intervals, mode=args.mode)
+                            intervals=intervals, mode=args.mode, format=args.format)
     ok = len(result.records) - len(result.failed)
     print(f"batch: {ok} of {len(result.records)} plans succeeded in {result.wall_time:.1f} s"
           f" on {result.scheduler}")
@@ -468,6 +470,8 @@ def build_parser() -> argparse.ArgumentParser:
         return sp
 
     ex = "exercise YAML file (with a motion: block)"
+    format_help = ("format of plan and setpoints: csv (10 significant digits, SI; the"
+                   " default) or parquet (float64, compressed: for long sessions)")
     intervals_help = f"number of OCP intervals ({MIN_INTERVALS} .. {MAX_INTERVALS})"
     limit_help = ("tighten a limit of the robot file (repeatable): KEY=VALUE with the keys of"
                   " limits: in SI, angles with their unit (force_max=120,"
@@ -499,6 +503,7 @@ def build_parser() -> argparse.ArgumentParser:
         pl.add_argument("--intervals", type=scalar, help=intervals_help)
         pl.add_argument("--limit", action="append", type=limit_item, metavar="KEY=VALUE",
                         help=limit_help)
+        pl.add_argument("--format", choices=list(FORMATS), default="csv", help=format_help)
         if name == "plan":
             pl.add_argument("--servo", action="store_true",
                             help="also design the servo and simulate the closed loop")
@@ -511,6 +516,7 @@ def build_parser() -> argparse.ArgumentParser:
     se.add_argument("--limit", action="append", type=limit_item, metavar="KEY=VALUE",
                     help=limit_help)
     se.add_argument("--no-pdf", action="store_true", help="do not write report.pdf")
+    se.add_argument("--format", choices=list(FORMATS), default="csv", help=format_help)
     se.add_argument("--no-progress", action="store_true", help="no progress display")
     ba = sub.add_parser("batch", help="plan many exercises, sessions or patients in parallel",
                         description=cmd_batch.__doc__)
@@ -527,6 +533,7 @@ def build_parser() -> argparse.ArgumentParser:
     ba.add_argument("--intervals", type=scalar, help=intervals_help)
     ba.add_argument("--mode", choices=["track", "time_optimal", "shaped"],
                     help="override the exercises' mode")
+    ba.add_argument("--format", choices=list(FORMATS), default="csv", help=format_help)
     ba.add_argument("--no-progress", action="store_true", help="no progress display")
     ba.set_defaults(func=cmd_batch)
     mj = add("export-mjcf", cmd_export_mjcf, "write the MuJoCo model of a robot", "robot",

@@ -510,6 +510,9 @@ class _Thinned:
         d = plan_like.dense
         step = max(1, int(np.ceil(d.t.size / n)))
         idx = np.unique(np.r_[np.arange(0, d.t.size, step), d.t.size - 1])
+        if hasattr(d, "take"):  # a session assembled from its parts: only these samples
+            self.dense = d.take(idx)
+            return
         self.dense = dataclasses.replace(d, **{
             f.name: getattr(d, f.name)[idx] for f in dataclasses.fields(d)
             if getattr(d, f.name) is not None})

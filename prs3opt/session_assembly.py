@@ -39,8 +39,9 @@ from prs3opt.limits import Margin
 from prs3opt.session_trajectory import JoinedReference, Segment, SessionTrajectory
 from prs3opt.verify import DenseTrajectory, dense_grid, sample_dense, with_ankle
 
-__all__ = ["STATE_TOLERANCE", "Slot", "on_cycle", "session_slots", "slot_problem",
-           "direct_dense", "session_dense", "session_stream", "merge_margins"]
+__all__ = ["STATE_TOLERANCE", "Slot", "Assembled", "AssembledDense", "AssembledSetpoints",
+           "on_cycle", "session_slots", "slot_problem", "direct_dense", "session_dense",
+           "session_stream", "merge_margins", "merge_stops"]
 
 #: Largest difference (m, m/s, m/s^2) between a slot's last setpoint and the next slot's
 #: first accepted for the copies to be exact: both are the rest state, computed twice.
@@ -134,31 +135,125 @@ def _grid(slot: Slot, rate: float) -> np.ndarray:
     return dense_grid(slot.duration, rate)
 
 
-def _shifted(d: DenseTrajectory, slot: Slot, keep: slice) -> dict[str, np.ndarray | None]:
-    out = {}
-    for f in dataclasses.fields(d):
-        v = getattr(d, f.name)
-        if v is None:
-            out[f.name] = None
-            continue
-        v = v[keep]
-        if f.name == "t":
-            v = v + slot.start
-        elif f.name == "progress":
-            v = v + slot.ref_start
-        out[f.name] = v
-    return out
-
-
-def _join(parts: list[dict[str, np.ndarray | None]]) -> DenseTrajectory:
-    names = [f.name for f in dataclasses.fields(DenseTrajectory)]
-    return DenseTrajectory(**{n: None if parts[0][n] is None else
-                              np.concatenate([p[n] for p in parts]) for n in names})
-
-
 def _keep(i: int, n: int) -> slice:
     """Each slot's samples but its last (the next slot's first), the last slot's all."""
     return slice(None) if i == n - 1 else slice(0, -1)
+
+
+class Assembled:
+    """A whole-session table made of its distinct parts' arrays copied in order, each
+    column joined only when it is read (so that the session's memory is its distinct parts,
+    not its length).
+
+    Parameters
+    ----------
+    parts : list
+        The distinct parts (objects with array attributes, one row per sample).
+    order : list of (int, float, float)
+        Per slot of the session, in order: its part, its start on the session clock (s)
+        and on the reference's clock (s), added to the ``t`` and ``progress`` columns.
+    """
+
+    #: The array attributes.
+    FIELDS: tuple[str, ...] = ()
+
+    def __init__(self, parts: list[Any], order: list[tuple[int, float, float]]) -> None:
+        self.parts, self.order = parts, order
+
+    def __getattr__(self, name: str) -> Any:
+        if name in type(self).FIELDS and "parts" in self.__dict__:
+            return self.column(name)
+        raise AttributeError(name)
+
+    def _pieces(self, name: str) -> list[np.ndarray] | None:
+        n, out = len(self.order), []
+        for i, (k, dt, dp) in enumerate(self.order):
+            v = getattr(self.parts[k], name)
+            if v is None:
+                return None
+            v = v[_keep(i, n)]
+            out.append(v + dt if name == "t" else v + dp if name == "progress" else v)
+        return out
+
+    def column(self, name: str) -> np.ndarray | None:
+        """One column over the whole session (None where the parts have none)."""
+        pieces = self._pieces(name)
+        return None if pieces is None else np.concatenate(pieces)
+
+    def take(self, index: np.ndarray) -> dict[str, np.ndarray | None]:
+        """Every column at the given whole-session sample indices (for figures)."""
+        out = {}
+        for name in type(self).FIELDS:
+            col = self.column(name)
+            out[name] = None if col is None else col[index]
+        return out
+
+    def spans(self) -> list[tuple[int, slice, float, float]]:
+        """Per slot, in order: its part, the rows of the part it contributes, and its
+        time and progress shifts (s)."""
+        n = len(self.order)
+        return [(k, _keep(i, n), dt, dp) for i, (k, dt, dp) in enumerate(self.order)]
+
+
+class AssembledDense(Assembled):
+    """The whole session's dense samples (:class:`~prs3opt.verify.DenseTrajectory`'s
+    attributes, joined on access) from its distinct slots' samples."""
+
+    FIELDS = tuple(f.name for f in dataclasses.fields(DenseTrajectory))
+
+    def take(self, index: np.ndarray) -> DenseTrajectory:  # type: ignore[override]
+        """The samples at the given whole-session indices, as a DenseTrajectory."""
+        return DenseTrajectory(**super().take(index))
+
+    def materialize(self) -> DenseTrajectory:
+        """The whole session's samples as one DenseTrajectory (as much memory as its
+        length)."""
+        return DenseTrajectory(**{n: self.column(n) for n in self.FIELDS})
+
+
+class AssembledSetpoints(Assembled):
+    """The session's verified setpoint stream (duck-typed as
+    :class:`~prs3opt.stream.Setpoints`: the same attributes and methods, its arrays
+    joined on access) from its distinct slots' streams."""
+
+    FIELDS = ("t", "H", "dH", "ddH", "dddH", "F", "thrust", "q", "dq", "ddq")
+
+    def __init__(self, parts: list[Any], order: list[tuple[int, float, float]],
+                 deviation: Any, margins: dict[str, Margin]) -> None:
+        super().__init__(parts, order)
+        first = parts[0]
+        self.deviation, self.margins = deviation, margins
+        self.rate, self.limits, self.load, self.lagging = (first.rate, first.limits,
+                                                           first.load, 0)
+
+    @property
+    def header(self) -> list[str]:
+        """Column names of :meth:`to_table`."""
+        return self.parts[0].header
+
+    def to_table(self) -> tuple[list[str], np.ndarray]:
+        """The whole stream as (header, data (N, 22)) (see ``Setpoints.to_table``)."""
+        from prs3opt.stream import Setpoints
+
+        return Setpoints.to_table(self)  # type: ignore[arg-type]
+
+    def to_dataframe(self) -> Any:
+        """The whole stream as a :class:`pandas.DataFrame` (``Setpoints.to_dataframe``)."""
+        from prs3opt.stream import Setpoints
+
+        return Setpoints.to_dataframe(self)  # type: ignore[arg-type]
+
+    def summary(self) -> dict[str, Any]:
+        """Samples, rate, duration, deviation and margins, for report.json."""
+        from prs3opt.stream import Setpoints
+
+        return Setpoints.summary(self)  # type: ignore[arg-type]
+
+    def __repr__(self) -> str:
+        """One line, as ``Setpoints``'s."""
+        from prs3opt.stream import Setpoints
+
+        return Setpoints.__repr__(self)  # type: ignore[arg-type]
 
 
 def session_dense(problem: Any, segments: tuple[Segment, ...], slots: tuple[Slot, ...],
@@ -183,16 +278,18 @@ def session_dense(problem: Any, segments: tuple[Segment, ...], slots: tuple[Slot
         number of slots sampled.
     """
     offset = _rest_offset(segments)
-    cache: dict[tuple, DenseTrajectory] = {}
-    parts = []
+    index: dict[tuple, int] = {}
+    parts: list[DenseTrajectory] = []
+    order = []
     for i, slot in enumerate(slots):
         key = slot.key if reuse else (i,)
-        if key not in cache:
+        if key not in index:
             sub = slot_problem(problem, slot, offset)
-            cache[key] = with_ankle(sub, sample_dense(sub, SessionTrajectory(slot.segments),
-                                                      rate, times=_grid(slot, rate)))
-        parts.append(_shifted(cache[key], slot, _keep(i, len(slots))))
-    return _join(parts), len(cache)
+            index[key] = len(parts)
+            parts.append(with_ankle(sub, sample_dense(sub, SessionTrajectory(slot.segments),
+                                                      rate, times=_grid(slot, rate))))
+        order.append((index[key], slot.start, slot.ref_start))
+    return AssembledDense(parts, order), len(parts)
 
 
 def direct_dense(problem: Any, segments: tuple[Segment, ...], slots: tuple[Slot, ...],
@@ -238,7 +335,6 @@ def session_stream(problem: Any, dense: DenseTrajectory, segments: tuple[Segment
     from prs3opt.pipeline import stream_for, stream_limits
 
     stream = stream or stream_for
-    from prs3opt.stream import Setpoints, safe_stop_envelope
     from prs3opt.stream.setpoints import Deviation
 
     limits = stream_limits(problem.limits, dense)
@@ -263,23 +359,22 @@ def session_stream(problem: Any, dense: DenseTrajectory, segments: tuple[Segment
             return None, None, len(cache) + 1
         cache[key] = sp
     n = len(slots)
-    streams = [cache[s.key if reuse else (i,)] for i, s in enumerate(slots)]
+    keys = [s.key if reuse else (i,) for i, s in enumerate(slots)]
+    streams = [cache[k] for k in keys]
     for a, b in zip(streams[:-1], streams[1:], strict=True):
         last = np.concatenate([a.H[-1], a.dH[-1], a.ddH[-1]])
         first = np.concatenate([b.H[0], b.dH[0], b.ddH[0]])
         if np.abs(last - first).max() > STATE_TOLERANCE or np.abs(first[3:]).max() > \
                 STATE_TOLERANCE:
             return None, None, len(cache)
-    fields = ("H", "dH", "ddH", "dddH", "F", "thrust", "q", "dq", "ddq")
-    cat = {f: np.concatenate([getattr(sp, f)[_keep(i, n)] for i, sp in enumerate(streams)])
-           for f in fields}
-    t = np.concatenate([sp.t[_keep(i, n)] + slot.start
-                        for i, (sp, slot) in enumerate(zip(streams, slots, strict=True))])
+    distinct = list(cache)
+    parts = [cache[k] for k in distinct]
+    order = [(distinct.index(k), slot.start, 0.0) for k, slot in zip(keys, slots, strict=True)]
     offsets = np.cumsum([0] + [sp.t.size - 1 for sp in streams[:-1]])
     margins = merge_margins([(sp.margins, slot.start, int(o)) for sp, slot, o in
                              zip(streams, slots, offsets, strict=True)])
     count = [sp.t.size for sp in streams]
-    total = float(t.size)
+    total = float(sum(count) - (n - 1))
 
     def rms(name: str) -> np.ndarray:
         # the joins' samples are at rest on the plan (deviation 0), counted once in the whole
@@ -287,13 +382,52 @@ def session_stream(problem: Any, dense: DenseTrajectory, segments: tuple[Segment
                            for c, sp in zip(count, streams, strict=True)) / total)
 
     dev = Deviation(
-        slider_max=np.max([sp.deviation.slider_max for sp in streams], axis=0),
-        slider_rms=rms("slider_rms"), z_max=max(sp.deviation.z_max for sp in streams),
+        slider_max=np.max([sp.deviation.slider_max for sp in parts], axis=0),
+        slider_rms=rms("slider_rms"), z_max=max(sp.deviation.z_max for sp in parts),
         z_rms=float(rms("z_rms")),
-        angle_max=np.max([sp.deviation.angle_max for sp in streams], axis=0),
+        angle_max=np.max([sp.deviation.angle_max for sp in parts], axis=0),
         angle_rms=rms("angle_rms"), extra_time=streams[-1].deviation.extra_time)
-    first = streams[0]
-    sp = Setpoints(t, cat["H"], cat["dH"], cat["ddH"], cat["dddH"], cat["F"], cat["thrust"],
-                   cat["q"], cat["dq"], cat["ddq"], dev, margins, first.rate, first.limits,
-                   first.load, lagging=0)
-    return sp, safe_stop_envelope(sp, limits=limits), len(cache)
+    whole = AssembledSetpoints(parts, order, dev, margins)
+    stops = [_part_stop(sp, limits, slots[keys.index(k)].start)
+             for k, sp in zip(distinct, parts, strict=True)]
+    stop = merge_stops([(stops[k], slot.start, int(o)) for (k, _dt, _dp), slot, o in
+                        zip(order, slots, offsets, strict=True)], int(total))
+    return whole, stop, len(cache)
+
+
+def _part_stop(sp: Any, limits: Any, start: float) -> Any:
+    from prs3opt.stream import safe_stop_envelope
+
+    try:
+        return safe_stop_envelope(sp, limits=limits)
+    except VerificationError as exc:  # on the session's clock
+        raise type(exc)(f"the part of the session from {start:.3f} s: {exc}",
+                        violations=[{**v, "time": v["time"] + start}
+                                    if v.get("time") is not None else v
+                                    for v in exc.violations]) from None
+
+
+def merge_stops(parts: list[tuple[Any, float, int]], samples: int) -> Any:
+    """The worst-case safe stop over parts evaluated on their own: (envelope, time offset
+    s, sample offset) each, in time order (the earliest worst sample wins a tie); every
+    sample of the whole was evaluated in its part."""
+    first = parts[0][0]
+    best = {"duration": (first.duration, first.worst_duration_sample + parts[0][2],
+                         first.worst_duration_time + parts[0][1], first),
+            "distance": (first.distance, first.worst_distance_sample + parts[0][2],
+                         first.worst_distance_time + parts[0][1], first),
+            "margin": (-first.stroke_margin, first.worst_margin_sample + parts[0][2],
+                       first.worst_margin_time + parts[0][1], first)}
+    for env, dt, di in parts[1:]:
+        for key, value, sample, time in (
+                ("duration", env.duration, env.worst_duration_sample, env.worst_duration_time),
+                ("distance", env.distance, env.worst_distance_sample, env.worst_distance_time),
+                ("margin", -env.stroke_margin, env.worst_margin_sample, env.worst_margin_time)):
+            if value > best[key][0]:
+                best[key] = (value, sample + di, time + dt, env)
+    d, s, m = best["duration"], best["distance"], best["margin"]
+    return dataclasses.replace(
+        first, duration=d[0], distance=s[0], stroke_margin=-m[0], worst_duration_sample=d[1],
+        worst_distance_sample=s[1], worst_margin_sample=m[1], worst_duration_time=d[2],
+        worst_distance_time=s[2], worst_margin_time=m[2], check=s[3].check, samples=samples,
+        margins=merge_margins([(env.margins, dt, di) for env, dt, di in parts]))

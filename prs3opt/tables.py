@@ -6,16 +6,17 @@ Formats (:data:`FORMATS`, ``--format`` on ``plan``, ``session``, ``batch`` and
 ``csv`` (the default: what the documentation describes and any spreadsheet opens)
     plan.csv and setpoints.csv, a header line of the documented column names, then one row
     per sample, every number in SI with :data:`DIGITS` significant digits (``%.10g``).
-    Ten digits round a value by at most 5e-11 of itself: below the 1e-9 relative tolerance
-    of every limit check (:data:`prs3opt.limits.RELATIVE_TOLERANCE`) and far below the
-    plan's own accuracy (the dense check's samples agree with the OCP's to about 1e-9). The
-    slider velocity, acceleration and jerk of the stream are held 1e-8 inside their limits
-    (:data:`prs3opt.stream.ruckig_stream.RUCKIG_SCALE`), so rounding cannot carry them past
-    a limit; every other limited column (stroke, forces, drive thrust) is checked again
-    after rounding (:func:`check_rounded`), and a file that would pass a limit is not
-    written. Times are the exception: the stream's cycle times k / rate keep their digits
-    (``%.10g`` of 1799.999 s is exact to 1 us; longer sessions get more digits, see
-    :func:`time_format`).
+    Ten digits round a value by at most half a unit in its tenth digit: 5e-11 to 5e-10 of
+    itself (5e-10 for a value whose digits start 1000...), half the 1e-9 relative tolerance
+    of every limit check (:data:`prs3opt.limits.RELATIVE_TOLERANCE`) at worst, and below
+    the plan's own accuracy (the OCP meets its rows to about 1e-9; the dense check is what
+    the limits are judged on). The slider velocity, acceleration and jerk of the stream
+    are held 1e-8 inside their limits (:data:`prs3opt.stream.ruckig_stream.RUCKIG_SCALE`),
+    so rounding cannot carry them past a limit; every other limited column (stroke, forces,
+    drive thrust) is checked again as rounded (:func:`check_rounded`), and a file that
+    would pass a limit is not written. Times keep at least a microsecond: ``%.10g`` of
+    1799.999 s is exact to 1 us, and sessions of 10^4 s or more get more digits
+    (:func:`time_format`).
 ``parquet``
     plan.parquet and setpoints.parquet: the same columns as float64 (exact, no rounding),
     zstd-compressed, with the units in the schema's metadata. Repeated blocks (a session's
@@ -121,11 +122,12 @@ def write_csv(f: BinaryIO, header: Sequence[str], blocks: Iterable[Block],
     f.write((",".join(cols) + "\n").encode())
     for block in blocks:
         tab = np.asarray(block.table, dtype=float)
-        fixed = cache.get(block.key) if block.key is not None else None
+        key = None if block.key is None else (block.key, tab.shape[0])
+        fixed = cache.get(key) if key is not None else None
         if fixed is None:
             fixed = [_fmt_rows(tab[:, idx], num) for v, idx in runs if not v]
-            if block.key is not None:
-                cache[block.key] = fixed
+            if key is not None:
+                cache[key] = fixed
         parts, k = [], 0
         for v, idx in runs:
             if v:
@@ -281,7 +283,7 @@ def read_table(path: str | Path, units: dict[str, str] | None = None) -> Any:
             df = tab.to_pandas()
             got = meta.get("units") or {}
         elif suffix == ".csv":
-            df = pd.read_csv(p, float_precision="round_trip")
+            df = pd.read_csv(p, dtype=float)
             got = {}
         else:
             raise ConfigError(f"{p}: unknown table format {p.suffix!r}; allowed: .csv,"

@@ -61,7 +61,7 @@ LAYERS = (
     ("pipeline", ("prs3opt.pipeline",)),
     ("therapy", ("prs3opt.session", "prs3opt.session_trajectory", "prs3opt.session_assembly",
                  "prs3opt.programme")),
-    ("writer", ("prs3opt.outputs",)),
+    ("writer", ("prs3opt.tables", "prs3opt.outputs")),
     ("identification", ("prs3opt.identification",)),
     ("batch", ("prs3opt.batch",)),
     ("commands", ("prs3opt.cli", "prs3opt.cli_options", "prs3opt")),

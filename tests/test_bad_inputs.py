@@ -384,7 +384,7 @@ case("session-warmup-many", session(se(warmup_percent=[50] * 25)), "warmup")
 case("session-no-items", session(se(items=[])), "items")
 case("session-101-items", session(se(items=[dict(SESSION["items"][0]) for _ in range(101)])),
      "items")
-case("session-reps-201", session(se(**{"items.0.repetitions": 201})), "repetitions")
+case("session-reps-1001", session(se(**{"items.0.repetitions": 1001})), "repetitions")
 case("session-hold-1e5", session(se(**{"items.0.hold_s": 1e5})), "duration budget")
 case("session-rest-bool", session(se(rest_between_items_s=True)), "not a boolean")
 case("session-beyond-working", session(se(**{"items.0.dorsiflexion_deg": 30})),

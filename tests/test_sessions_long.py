@@ -165,3 +165,110 @@ def test_assembled_stream_equals_the_direct_stream(short_session) -> None:
     assert sp.safe_stop.duration == pytest.approx(stop.duration, rel=1e-12)
     assert sp.safe_stop.distance == pytest.approx(stop.distance, rel=1e-12)
     assert sp.safe_stop.samples == stop.samples == got.t.size
+
+
+# ---------------------------------------------------------------------- compact, exact files
+def _relative_error(a: np.ndarray, b: np.ndarray) -> float:
+    scale = np.where(b != 0, np.abs(b), 1.0)
+    return float((np.abs(a - b) / scale).max())
+
+
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_session_tables_round_trip(short_session, tmp_path, fmt) -> None:
+    from prs3opt import read_plan, read_setpoints
+    from prs3opt.outputs import write_session_plan
+    from prs3opt.plan import ANKLE_COLUMNS, CSV_COLUMNS, CSV_UNITS
+
+    sp = short_session
+    written = write_session_plan(sp, tmp_path / "out", figures=False, pdf=False, format=fmt)
+    assert {f"plan.{fmt}", f"setpoints.{fmt}", "report.json"} <= set(written)
+    plan, want = read_plan(tmp_path / "out"), sp.to_dataframe()
+    columns = [*CSV_COLUMNS, *ANKLE_COLUMNS]
+    assert list(plan.columns) == columns
+    assert plan.attrs["units"] == {c: CSV_UNITS[c] for c in columns}
+    stream, want_sp = read_setpoints(tmp_path / "out"), sp.setpoints.to_dataframe()
+    assert list(stream.columns) == list(want_sp.columns)
+    assert stream.attrs["units"] == want_sp.attrs["units"]
+    if fmt == "parquet":  # float64: exact
+        assert np.array_equal(plan.to_numpy(), want[columns].to_numpy())
+        assert np.array_equal(stream.to_numpy(), want_sp.to_numpy())
+    else:  # 10 significant digits: within half a unit of the 10th, <= 5e-10 of each
+        head = (tmp_path / "out" / "plan.csv").read_text().splitlines()[0]
+        assert head == ",".join(columns)
+        assert _relative_error(plan.to_numpy(), want[columns].to_numpy()) <= 5.0001e-10
+        assert _relative_error(stream.to_numpy(), want_sp.to_numpy()) <= 5.0001e-10
+        assert _relative_error(plan.to_numpy(), want[columns].to_numpy()) > 1e-13  # rounded
+
+
+def test_rounded_setpoints_still_meet_the_limits(short_session, tmp_path) -> None:
+    """setpoints.csv as written (10 digits), judged again by the one rule of every check."""
+    from prs3opt import read_setpoints
+    from prs3opt.limits import margin_of
+    from prs3opt.outputs import write_session_plan
+
+    sp = short_session
+    write_session_plan(sp, tmp_path / "out", figures=False, pdf=False)
+    df = read_setpoints(tmp_path / "out")
+    t, lim = df["t"].to_numpy(), sp.setpoints.limits
+
+    def cols(name: str) -> np.ndarray:
+        return df[[f"{name}{i}" for i in (1, 2, 3)]].to_numpy()
+
+    lo, hi = lim.force_bounds()
+    margins = [margin_of("slider_velocity", cols("dH"), lim.slider_velocity, t),
+               margin_of("slider_acceleration", cols("ddH"), lim.slider_acceleration, t),
+               margin_of("slider_jerk", cols("dddH"), lim.slider_jerk, t),
+               margin_of("stroke_min", cols("H"), lim.stroke_min, t),
+               margin_of("stroke_max", cols("H"), lim.stroke_max, t),
+               margin_of("drive_thrust", cols("u"),
+                         sp.problem.robot.config.drive.force_limit, t)]
+    margins += [margin_of("force_max", cols("F")[:, j], hi[j], t) for j in range(3)
+                if np.isfinite(hi[j])]
+    assert not [m for m in margins if m.violated]
+    # and the check would see a value past its bound
+    assert margin_of("stroke_max", cols("H") + 1.0, lim.stroke_max, t).violated
+
+
+def test_check_rounded_judges_the_values_as_written() -> None:
+    from prs3opt.config import load_robot_config
+    from prs3opt.exceptions import VerificationError
+    from prs3opt.tables import check_rounded, rounded
+
+    # rounded() is the text read back: against Python's own formatting of 10 digits
+    rng = np.random.default_rng(3)
+    v = rng.standard_normal(2000) * 10.0 ** rng.integers(-12, 4, 2000)
+    text = np.array([float(f"{x:.10g}") for x in v])
+    assert np.all(np.abs(rounded(v) - text) <= 2 * np.spacing(np.abs(text)))
+    lim = load_robot_config("paper").limits
+    bound = float(lim.stroke_max)
+    check_rounded(np.arange(3.0), {"H": np.full((3, 3), bound)}, lim, "t")  # at it: met
+    with pytest.raises(VerificationError, match="rounded to 10 digits would pass stroke_max"):
+        check_rounded(np.arange(3.0), {"H": np.full((3, 3), bound * (1 + 3e-9))}, lim, "t")
+
+
+def test_plan_tables_round_trip(short_session, tmp_path) -> None:
+    from prs3opt import read_plan
+    from prs3opt.outputs import write_plan
+
+    plan = short_session.repetitions[0].plan
+    write_plan(plan, tmp_path / "pq", figures=False, format="parquet")
+    write_plan(plan, tmp_path / "csv", figures=False)
+    want = plan.to_dataframe()
+    got = read_plan(tmp_path / "pq" / "plan.parquet")
+    assert list(got.columns) == list(want.columns)
+    assert np.array_equal(got.to_numpy(), want.to_numpy())
+    assert _relative_error(read_plan(tmp_path / "csv").to_numpy(), want.to_numpy()) <= 5.0001e-10
+
+
+def test_read_plan_refuses_what_is_not_a_plan(tmp_path) -> None:
+    from prs3opt import read_plan
+    from prs3opt.exceptions import ConfigError
+
+    with pytest.raises(ConfigError, match="no such file"):
+        read_plan(tmp_path / "missing.csv")
+    (tmp_path / "x.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(ConfigError, match="not a plan table"):
+        read_plan(tmp_path / "x.csv")
+    (tmp_path / "x.txt").write_text("a,b\n1,2\n")
+    with pytest.raises(ConfigError, match="unknown table format"):
+        read_plan(tmp_path / "x.txt")
