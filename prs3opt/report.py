@@ -158,19 +158,29 @@ def item_ranges(sp: Any) -> list[dict[str, Any]]:
     the patient's foot), from the session's dense samples."""
     d = sp.dense
     sign = platform_angles(sp.patient.side, inversion=1.0)[0]
-    sag, fro = d.q[:, 2], sign * d.q[:, 1]
+    spans = [[(s.start, s.start + s.duration) for s in sp.segments
+              if s.item == k and s.scale == 1.0] for k in range(len(sp.session.items))]
+    # per item: the largest (sag, fro) and the largest (-sag, -fro), over its full-range
+    # repetitions, chunk by chunk (a session held as its parts is never joined here)
+    top = [np.full(4, -np.inf) for _ in spans]
+    chunks = d.chunks(("t", "q")) if hasattr(d, "chunks") else [{"t": d.t, "q": d.q}]
+    for ch in chunks:
+        t, q = ch["t"], ch["q"]
+        for k, item_spans in enumerate(spans):
+            mask = np.zeros(t.size, dtype=bool)
+            for a, b in item_spans:
+                if b >= t[0] and a <= t[-1]:
+                    mask |= (t >= a) & (t <= b)
+            if mask.any():
+                sag, fro = q[mask, 2], sign * q[mask, 1]
+                top[k] = np.maximum(top[k], [sag.max(), -sag.min(), fro.max(), -fro.min()])
     out = []
     for k, item in enumerate(sp.session.items):
-        segs = [s for s in sp.segments if s.item == k and s.scale == 1.0]
-        mask = np.zeros(d.t.size, dtype=bool)
-        for seg in segs:
-            mask |= (d.t >= seg.start) & (d.t <= seg.start + seg.duration)
         reached = {}
-        if mask.any():
-            reached = {"plantarflexion": max(float(sag[mask].max()), 0.0) / DEG,
-                       "dorsiflexion": max(float(-sag[mask].min()), 0.0) / DEG,
-                       "inversion": max(float(fro[mask].max()), 0.0) / DEG,
-                       "eversion": max(float(-fro[mask].min()), 0.0) / DEG}
+        if np.isfinite(top[k]).all():
+            reached = {name: max(float(v), 0.0) / DEG for name, v in zip(
+                ("plantarflexion", "dorsiflexion", "inversion", "eversion"), top[k],
+                strict=True)}
         prescribed = {k2: v / DEG for k2, v in item.ranges().items()} if item.movement else {}
         out.append({"prescribed_deg": prescribed, "reached_deg": reached})
     return out

@@ -87,6 +87,7 @@ from prs3opt.session_assembly import (
     direct_dense,
     on_cycle,
     session_dense,
+    session_margins,
     session_slots,
     session_stream,
 )
@@ -622,8 +623,10 @@ def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
             dense, n_dense = session_dense(problem, segs, slots, session.rate)
         else:
             dense, n_dense = direct_dense(problem, segs, slots, session.rate), len(slots)
-        verification = Verification(dense, dense_margins(dense, problem.limits, problem.rom,
-                                                         problem.ankle))
+        margins = session_margins(problem, dense) if reuse else None
+        if margins is None:  # the whole, sample by sample
+            margins = dense_margins(dense, problem.limits, problem.rom, problem.ankle)
+        verification = Verification(dense, margins)
         t_verify += time.perf_counter() - t1
         failure = (verification_error(verification.violations, session.rate,
                                       "the whole session") if verification.violations else None)

@@ -40,7 +40,8 @@ from prs3opt.session_trajectory import JoinedReference, Segment, SessionTrajecto
 from prs3opt.verify import DenseTrajectory, dense_grid, sample_dense, with_ankle
 
 __all__ = ["STATE_TOLERANCE", "Slot", "Assembled", "AssembledDense", "AssembledSetpoints",
-           "on_cycle", "session_slots", "slot_problem", "direct_dense", "session_dense",
+           "JOIN_FIELDS", "on_cycle", "session_slots", "slot_problem", "direct_dense",
+           "session_dense", "session_margins",
            "session_stream", "merge_margins", "merge_stops"]
 
 #: Largest difference (m, m/s, m/s^2) between a slot's last setpoint and the next slot's
@@ -188,6 +189,18 @@ class Assembled:
             out[name] = None if col is None else col[index]
         return out
 
+    def chunks(self, names: tuple[str, ...]) -> Any:
+        """The columns ``names`` slot by slot, in order (dicts of arrays, times shifted):
+        the whole session without joining it."""
+        for k, keep, dt, dp in self.spans():
+            part = self.parts[k]
+            out = {}
+            for n in names:
+                v = getattr(part, n)
+                out[n] = None if v is None else (
+                    v[keep] + dt if n == "t" else v[keep] + dp if n == "progress" else v[keep])
+            yield out
+
     def spans(self) -> list[tuple[int, slice, float, float]]:
         """Per slot, in order: its part, the rows of the part it contributes, and its
         time and progress shifts (s)."""
@@ -290,6 +303,46 @@ def session_dense(problem: Any, segments: tuple[Segment, ...], slots: tuple[Slot
                                                       rate, times=_grid(slot, rate))))
         order.append((index[key], slot.start, slot.ref_start))
     return AssembledDense(parts, order), len(parts)
+
+
+#: The dense quantities that must agree where two slots meet for the copies to be exact.
+JOIN_FIELDS = ("q", "dq", "ddq", "H", "dH", "ddH", "F")
+
+
+def session_margins(problem: Any, dense: Any) -> dict[str, Margin] | None:
+    """Every limit's smallest margin over the whole session, from its distinct parts.
+
+    Each distinct slot is judged once (:func:`prs3opt.verify.dense_margins`, its own last
+    sample and its last step included); where two slots meet, the last sample of one is
+    the first of the next (checked for every join, :data:`JOIN_FIELDS` within
+    :data:`STATE_TOLERANCE` relative to their scale), so that every sample and every step of
+    the whole session is one of a part's, and the whole's margins are the parts' smallest
+    (:func:`merge_margins`). ``rest_at_ends`` is judged on the session's own ends. None
+    when a join does not hold (then judge the whole, :func:`prs3opt.verify.dense_margins`).
+    """
+    from prs3opt.limits import margin_of
+    from prs3opt.verify import dense_margins
+
+    spans = dense.spans()
+    parts = dense.parts
+    for (ka, *_a), (kb, *_b) in zip(spans[:-1], spans[1:], strict=True):
+        a, b = parts[ka], parts[kb]
+        for f in JOIN_FIELDS:
+            x, y = getattr(a, f), getattr(b, f)
+            if np.abs(x[-1] - y[0]).max() > STATE_TOLERANCE * max(1.0, float(np.abs(x).max())):
+                return None
+    own = [{k: m for k, m in dense_margins(p, problem.limits, problem.rom,
+                                           problem.ankle).items() if k != "rest_at_ends"}
+           for p in parts]
+    offsets = np.cumsum([0] + [parts[k].t[keep].size for k, keep, _dt, _dp in spans[:-1]])
+    out = merge_margins([(own[k], dt, int(o)) for (k, _keep, dt, _dp), o in
+                         zip(spans, offsets, strict=True)])
+    first, last = parts[spans[0][0]], parts[spans[-1][0]]
+    ends = np.abs(np.vstack([first.dq[[0]], last.dq[[-1]], first.ddq[[0]], last.ddq[[-1]]]))
+    t0, t1 = float(first.t[0] + spans[0][2]), float(last.t[-1] + spans[-1][2])
+    out["rest_at_ends"] = margin_of("rest_at_ends", ends.max(axis=1), 0.0,
+                                    np.array([t0, t1, t0, t1]))
+    return out
 
 
 def direct_dense(problem: Any, segments: tuple[Segment, ...], slots: tuple[Slot, ...],

@@ -124,11 +124,19 @@ def test_assembled_session_equals_the_direct_computation(short_session) -> None:
     # the session's margins are the direct computation's
     from prs3opt.verify import dense_margins
 
-    got = sp.verification.margins
+    got = sp.verification.margins  # from the parts and the joins
     want = dense_margins(direct, problem.limits, problem.rom, problem.ankle)
     assert got.keys() == want.keys()
+
+    def slot_at(t: float):
+        return next(s for s in reversed(slots) if s.start <= t + 1e-9)
+
     for k in want:
         assert got[k].value == pytest.approx(want[k].value, rel=1e-12, abs=1e-15), k
+        # copies tie to rounding: the worst sample in either copy, at the same time in it
+        a, b = slot_at(got[k].time), slot_at(want[k].time)
+        assert a.key == b.key or k == "rest_at_ends", k
+        assert got[k].time - a.start == pytest.approx(want[k].time - b.start, abs=1e-9), k
 
 
 def test_assembled_stream_equals_the_direct_stream(short_session) -> None:
