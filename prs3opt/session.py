@@ -25,11 +25,14 @@ Planning (:func:`plan_session`): every distinct repetition (item and amplitude) 
 once with :func:`prs3opt.plan.plan_exercise` (each starts and ends at rest at the session's
 common pose, and is verified densely on its own); identical repetitions reuse that plan
 when the patient's load does not depend on time. The repetitions and the rests between them
-are joined at rest into one trajectory (:mod:`prs3opt.session_trajectory`), which is
-verified *as a whole* on a dense grid against the session's limits with
-:func:`prs3opt.verify.verify` (the same checks as every plan), and turned into one Ruckig
-setpoint stream with its safe-stop envelope by the same function as an exercise's
-(:func:`prs3opt.pipeline.stream_for`). The report data is made by
+are joined at rest into one trajectory (:mod:`prs3opt.session_trajectory`), every
+repetition starting on a control cycle, which is verified *as a whole* on a dense grid
+against the session's limits (:func:`prs3opt.verify.dense_margins`, the same checks as every
+plan) and turned into one Ruckig setpoint stream with its safe-stop envelope by the same
+function as an exercise's (:func:`prs3opt.pipeline.stream_for`). Both are made from the
+session's distinct parts, each sampled, checked and streamed once and copied where it
+recurs, the joins checked (:mod:`prs3opt.session_assembly`): a session costs its distinct
+content, not its length. The report data is made by
 :func:`prs3opt.report.session_report`; :func:`prs3opt.outputs.write_session_plan` writes
 plan.csv, setpoints.csv, report.json, the figures, report.html and report.pdf as one folder,
 only after every check has passed.

@@ -403,11 +403,8 @@ def session_stream(problem: Any, dense: DenseTrajectory, segments: tuple[Segment
         d = with_ankle(sub, sample_dense(sub, traj, 1000.0, times=grid[[0, -1]]))
         try:
             sp, _stop = stream(sub, d, traj, limits=limits, safe_stop=False)
-        except VerificationError as exc:  # on the session's clock
-            raise type(exc)(f"the part of the session from {slot.start:.3f} s: {exc}",
-                            violations=[{**v, "time": v["time"] + slot.start}
-                                        if v.get("time") is not None else v
-                                        for v in exc.violations]) from None
+        except VerificationError as exc:
+            raise _on_session_clock(exc, slot.start) from None
         if sp.lagging or sp.deviation.extra_time > 1e-9:
             return None, None, len(cache) + 1
         cache[key] = sp
@@ -453,11 +450,15 @@ def _part_stop(sp: Any, limits: Any, start: float) -> Any:
 
     try:
         return safe_stop_envelope(sp, limits=limits)
-    except VerificationError as exc:  # on the session's clock
-        raise type(exc)(f"the part of the session from {start:.3f} s: {exc}",
-                        violations=[{**v, "time": v["time"] + start}
-                                    if v.get("time") is not None else v
-                                    for v in exc.violations]) from None
+    except VerificationError as exc:
+        raise _on_session_clock(exc, start) from None
+
+
+def _on_session_clock(exc: VerificationError, start: float) -> VerificationError:
+    """A part's failed check with its times on the session's clock (``start`` s later)."""
+    return type(exc)(f"the part of the session from {start:.3f} s: {exc}",
+                     violations=[{**v, "time": v["time"] + start}
+                                 if v.get("time") is not None else v for v in exc.violations])
 
 
 def merge_stops(parts: list[tuple[Any, float, int]], samples: int) -> Any:

@@ -280,3 +280,38 @@ def test_read_plan_refuses_what_is_not_a_plan(tmp_path) -> None:
     (tmp_path / "x.txt").write_text("a,b\n1,2\n")
     with pytest.raises(ConfigError, match="unknown table format"):
         read_plan(tmp_path / "x.txt")
+
+
+# ---------------------------------------------------------------------- memory
+@pytest.mark.slow
+def test_a_long_session_is_held_in_the_memory_of_its_distinct_parts(tmp_path) -> None:
+    """600 repetitions back to back (16 min, a million samples at 1 kHz): planned, checked,
+    streamed and written (both tables, block by block) within a peak of Python-allocated
+    memory (tracemalloc: numpy's arrays included) far below what the whole session's arrays
+    would take, and within the 600 MB bound."""
+    import tracemalloc
+
+    from prs3opt.outputs import write_session_plan
+    from prs3opt.session import plan_session, session_from_dict
+
+    cfg = session_from_dict({
+        "name": "long", "patient": "default", "rest_start_s": 0.5, "rest_end_s": 0.5,
+        "intervals": 30, "items": [{"exercise": QUICK, "repetitions": 600,
+                                    "rest_between_s": 0.0}]})
+    tracemalloc.start()
+    try:
+        sp = plan_session(cfg, progress=False)
+        _, planned = tracemalloc.get_traced_memory()
+        written = write_session_plan(sp, tmp_path / "out", figures=False, pdf=False,
+                                     format="parquet")
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    n = sp.setpoints.t.size
+    assert n > 950_000 and sp.parts["sampled"] <= 4
+    # the whole session's dense samples and setpoints as arrays: 52 + 28 floats a sample
+    whole = n * (52 + 28) * 8
+    assert peak < 0.35 * whole, (planned / 1e6, peak / 1e6, whole / 1e6)
+    assert peak < 600e6
+    size = sum(p.stat().st_size for p in (tmp_path / "out").iterdir())
+    assert size < 100e6 and set(written) >= {"plan.parquet", "setpoints.parquet"}
