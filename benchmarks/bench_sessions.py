@@ -78,11 +78,44 @@ def run_case(case: str, fmt: str, out: Path) -> dict:
             "output_mb": size / 1e6, "files_mb": {k: v / 1e6 for k, v in files.items()}}
 
 
+BASE = """
+import os, resource, sys, tempfile, time
+sys.path.insert(0, {src!r})
+import prs3opt
+assert prs3opt.__file__.startswith({src!r}), prs3opt.__file__
+from prs3opt.outputs import write_session_plan
+from prs3opt.session import plan_session
+t0 = time.perf_counter()
+sp = plan_session({src!r} + "/configs/sessions/default.yaml", progress=False)
+t1 = time.perf_counter()
+out = tempfile.mkdtemp() + "/out"
+write_session_plan(sp, out, pdf=False)
+t2 = time.perf_counter()
+size = sum(os.path.getsize(os.path.join(out, n)) for n in os.listdir(out)) / 1e6
+rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(f"base      default: wall {{t2 - t0:7.1f}} s (plan {{t1 - t0:.1f}}, write {{t2 - t1:.1f}}),"
+      f" peak RSS {{rss:7.0f}} MB, outputs {{size:7.1f}} MB")
+"""
+
+
+def base_default(src: Path, timeout: float) -> str:
+    """The default session planned and written by another source tree, in a fresh
+    process: its one line of figures."""
+    res = subprocess.run([sys.executable, "-c", BASE.format(src=str(src.resolve()))],
+                         capture_output=True, text=True, timeout=timeout, cwd=tempfile.gettempdir(),
+                         env={**os.environ, "MPLBACKEND": "Agg"})
+    lines = (res.stdout or res.stderr).strip().splitlines()
+    return lines[-1] if lines else "base: no output"
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cases", default="default,mid,long,sine1000")
     p.add_argument("--format", default="csv")
     p.add_argument("--timeout", type=float, default=900.0)
+    p.add_argument("--base-src", metavar="DIR",
+                   help="also run the default session with the prs3opt source tree in DIR"
+                   " (e.g. `git archive main | tar -x -C DIR`), first, in the same run")
     p.add_argument("--one", help=argparse.SUPPRESS)
     p.add_argument("--out", help=argparse.SUPPRESS)
     args = p.parse_args()
@@ -92,6 +125,8 @@ def main() -> None:
     print(f"bench_sessions: {platform.processor() or platform.machine()}, {os.cpu_count()}"
           f" cores, {date.today()}, format {args.format}")
     rows = []
+    if args.base_src:
+        print(base_default(Path(args.base_src), args.timeout))
     for case in args.cases.split(","):
         with tempfile.TemporaryDirectory() as tmp:
             cmd = [sys.executable, __file__, "--one", case, "--format", args.format,

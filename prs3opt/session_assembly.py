@@ -96,12 +96,16 @@ def session_slots(segments: tuple[Segment, ...], rate: float) -> tuple[Slot, ...
         if s.kind == "repetition":
             cuts |= {_cycle(s.start, rate), _cycle(s.start + s.duration, rate)}
     cuts_s = sorted(cuts)
+    starts = np.array([s.start for s in segments])
+    ends = starts + np.array([s.duration for s in segments])
     slots = []
     for a, b in zip(cuts_s[:-1], cuts_s[1:], strict=True):
         lo, hi = a / rate, b / rate
         parts, key = [], []
         ref0 = None
-        for s in segments:
+        first = max(int(np.searchsorted(ends, lo, side="left")) - 1, 0)
+        last = int(np.searchsorted(starts, hi, side="right")) + 1
+        for s in segments[first:last]:
             s0, s1 = max(s.start, lo), min(s.start + s.duration, hi)
             if s1 - s0 <= 1e-12 * max(1.0, hi):
                 continue

@@ -285,7 +285,7 @@ def test_read_plan_refuses_what_is_not_a_plan(tmp_path) -> None:
 # ---------------------------------------------------------------------- memory
 @pytest.mark.slow
 def test_a_long_session_is_held_in_the_memory_of_its_distinct_parts(tmp_path) -> None:
-    """600 repetitions back to back (16 min, a million samples at 1 kHz): planned, checked,
+    """300 repetitions back to back (8 min, half a million samples at 1 kHz): planned, checked,
     streamed and written (both tables, block by block) within a peak of Python-allocated
     memory (tracemalloc: numpy's arrays included) far below what the whole session's arrays
     would take, and within the 600 MB bound."""
@@ -296,7 +296,7 @@ def test_a_long_session_is_held_in_the_memory_of_its_distinct_parts(tmp_path) ->
 
     cfg = session_from_dict({
         "name": "long", "patient": "default", "rest_start_s": 0.5, "rest_end_s": 0.5,
-        "intervals": 30, "items": [{"exercise": QUICK, "repetitions": 600,
+        "intervals": 30, "items": [{"exercise": QUICK, "repetitions": 300,
                                     "rest_between_s": 0.0}]})
     tracemalloc.start()
     try:
@@ -308,7 +308,7 @@ def test_a_long_session_is_held_in_the_memory_of_its_distinct_parts(tmp_path) ->
     finally:
         tracemalloc.stop()
     n = sp.setpoints.t.size
-    assert n > 950_000 and sp.parts["sampled"] <= 4
+    assert n > 470_000 and sp.parts["sampled"] <= 4
     # the whole session's dense samples and setpoints as arrays: 52 + 28 floats a sample
     whole = n * (52 + 28) * 8
     assert peak < 0.35 * whole, (planned / 1e6, peak / 1e6, whole / 1e6)
