@@ -79,7 +79,7 @@ from prs3opt.exercise import (
     with_patient_limits,
 )
 from prs3opt.limits import Margin, passed
-from prs3opt.model.ankle import ankle_report, ankle_target
+from prs3opt.model.ankle import ankle_target
 from prs3opt.model.load import Load
 from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, time_invariant_load
@@ -89,6 +89,7 @@ from prs3opt.progress import phase, scope, steps
 from prs3opt.session_assembly import (
     direct_dense,
     on_cycle,
+    session_ankle_report,
     session_dense,
     session_margins,
     session_slots,
@@ -367,7 +368,7 @@ class SessionPlan:
             "joins": self.joins(),
             "margins": {k: m.to_dict() for k, m in self.verification.margins.items()},
             "limits": self.problem.limits.model_dump(),
-            **ankle_report(self.problem, d),
+            **session_ankle_report(self.problem, d),
             "notes": list(self.session.notes),
             "setpoints": self.setpoints.summary(),
             "safe_stop": self.safe_stop.to_dict(),

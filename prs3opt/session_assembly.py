@@ -41,7 +41,7 @@ from prs3opt.verify import DenseTrajectory, dense_grid, sample_dense, with_ankle
 
 __all__ = ["STATE_TOLERANCE", "Slot", "Assembled", "AssembledDense", "AssembledSetpoints",
            "JOIN_FIELDS", "on_cycle", "session_slots", "slot_problem", "direct_dense",
-           "session_dense", "session_margins",
+           "session_dense", "session_margins", "session_ankle_report",
            "session_stream", "merge_margins", "merge_stops"]
 
 #: Largest difference (m, m/s, m/s^2) between a slot's last setpoint and the next slot's
@@ -347,6 +347,63 @@ def session_margins(problem: Any, dense: Any) -> dict[str, Margin] | None:
     out["rest_at_ends"] = margin_of("rest_at_ends", ends.max(axis=1), 0.0,
                                     np.array([t0, t1, t0, t1]))
     return out
+
+
+def _merge_stats(parts: list[tuple[dict[str, Any], int]]) -> dict[str, float]:
+    """``max`` and ``rms`` over parts of n samples each (the earliest largest wins)."""
+    n = sum(c for _, c in parts)
+    best = max(parts, key=lambda p: p[0]["max"])[0]  # max keeps the first of equals
+    out = {"max": best["max"], "rms": float(np.sqrt(sum(c * p["rms"] ** 2
+                                                           for p, c in parts) / n))}
+    if "time" in best:
+        out["time"] = best["time"]
+    return out
+
+
+def session_ankle_report(problem: Any, dense: Any) -> dict[str, Any]:
+    """:func:`prs3opt.model.ankle.ankle_report` of a whole session, from its distinct parts
+    (each part's report made once, on its first occurrence's clock, and merged over the
+    copies: largest, root mean square over every sample, the time of the first largest);
+    the direct report for samples that are not assembled."""
+    from prs3opt.model.ankle import ankle_report
+
+    if not hasattr(dense, "spans"):
+        return ankle_report(problem, dense)
+    own: dict[tuple[int, int], tuple[dict[str, Any], float]] = {}
+    parts = []
+    for k, keep, dt, dp in dense.spans():
+        p = dense.parts[k]
+        n = p.t[keep].size
+        if (k, n) not in own:
+            view = DenseTrajectory(**{f.name: None if getattr(p, f.name) is None else
+                                      getattr(p, f.name)[keep] for f in
+                                      dataclasses.fields(p)})
+            view = dataclasses.replace(view, t=view.t + dt, progress=view.progress + dp)
+            own[(k, n)] = (ankle_report(problem, view), dt)
+        rep, first = own[(k, n)]
+        parts.append((rep, n, dt - first))
+    if not parts or not parts[0][0]:
+        return {}
+    out = parts[0][0]
+
+    def shifted(key: str, sub: str | None = None) -> list[tuple[dict[str, Any], int]]:
+        got = []
+        for rep, n, shift in parts:
+            d = rep[key] if sub is None else rep[key][sub]
+            got.append(({**d, "time": d["time"] + shift} if "time" in d else d, n))
+        return got
+
+    mis = dict(out["ankle_misalignment"])
+    mis.update(_merge_stats(shifted("ankle_misalignment")))
+    for sub in ("horizontal", "vertical"):
+        mis[sub] = _merge_stats(shifted("ankle_misalignment", sub))
+    mis["directions"] = {d: max(rep["ankle_misalignment"]["directions"][d]
+                                for rep, _n, _s in parts) for d in mis["directions"]}
+    result = {**out, "ankle_misalignment": mis}
+    if "foot_orientation" in out:
+        result["foot_orientation"] = {**out["foot_orientation"],
+                                      **_merge_stats(shifted("foot_orientation"))}
+    return result
 
 
 def direct_dense(problem: Any, segments: tuple[Segment, ...], slots: tuple[Slot, ...],

@@ -315,3 +315,21 @@ def test_a_long_session_is_held_in_the_memory_of_its_distinct_parts(tmp_path) ->
     assert peak < 600e6
     size = sum(p.stat().st_size for p in (tmp_path / "out").iterdir())
     assert size < 100e6 and set(written) >= {"plan.parquet", "setpoints.parquet"}
+
+
+def test_the_ankle_report_from_the_parts_is_the_whole_sessions(short_session) -> None:
+    from prs3opt.model.ankle import ankle_report
+    from prs3opt.session_assembly import session_ankle_report
+
+    sp = short_session
+    got = session_ankle_report(sp.problem, sp.dense)
+    want = ankle_report(sp.problem, sp.dense.materialize())
+    assert got.keys() == want.keys() and "ankle_misalignment" in got
+    g, w = got["ankle_misalignment"], want["ankle_misalignment"]
+    for key in ("max", "rms"):
+        assert g[key] == pytest.approx(w[key], rel=1e-12)
+        for sub in ("horizontal", "vertical"):
+            assert g[sub][key] == pytest.approx(w[sub][key], rel=1e-12, abs=1e-18)
+    assert g["directions"] == pytest.approx(w["directions"], rel=1e-12, abs=1e-18)
+    i = int(np.argmin(np.abs(sp.dense.t - g["time"])))  # the time of a largest sample
+    assert abs(sp.dense.t[i] - g["time"]) < 1e-9
