@@ -54,7 +54,7 @@ FORMATS = ("csv", "parquet")
 #: Significant digits of every number in a CSV table.
 DIGITS = 10
 #: Rows per Parquet row group (and per CSV write).
-ROWS_PER_GROUP = 1 << 17
+ROWS_PER_GROUP = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -155,7 +155,7 @@ def write_parquet(f: BinaryIO, header: Sequence[str], blocks: Iterable[Block],
     schema = pa.schema([pa.field(c, pa.float64()) for c in cols], metadata=meta)
     plain = [c for c in cols if c in varying]
     writer = pq.ParquetWriter(
-        f, schema, compression="zstd", compression_level=6,
+        f, schema, compression="zstd", compression_level=3,
         use_dictionary=[c for c in cols if c not in varying],
         column_encoding={c: "BYTE_STREAM_SPLIT" for c in plain} or None,
         dictionary_pagesize_limit=1 << 24, write_statistics=False)

@@ -309,9 +309,12 @@ def test_a_long_session_is_held_in_the_memory_of_its_distinct_parts(tmp_path) ->
         tracemalloc.stop()
     n = sp.setpoints.t.size
     assert n > 470_000 and sp.parts["sampled"] <= 4
-    # the whole session's dense samples and setpoints as arrays: 52 + 28 floats a sample
+    # the whole session's dense samples and setpoints as arrays: 52 + 28 floats a sample;
+    # planning holds the distinct parts and one column at a time (measured 43 MB), writing
+    # adds a Parquet row group's buffers (about 60 MB, whatever the length)
     whole = n * (52 + 28) * 8
-    assert peak < 0.35 * whole, (planned / 1e6, peak / 1e6, whole / 1e6)
+    assert planned < 0.2 * whole, (planned / 1e6, whole / 1e6)
+    assert peak < 0.5 * whole, (planned / 1e6, peak / 1e6, whole / 1e6)
     assert peak < 600e6
     size = sum(p.stat().st_size for p in (tmp_path / "out").iterdir())
     assert size < 100e6 and set(written) >= {"plan.parquet", "setpoints.parquet"}
