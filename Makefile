@@ -27,6 +27,7 @@ bench: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python benchmarks/bench_time_optimal.py
 	MPLBACKEND=Agg $(BIN)/python benchmarks/bench_topp.py
 	MPLBACKEND=Agg $(BIN)/python benchmarks/bench_identify.py
+	MPLBACKEND=Agg $(BIN)/python benchmarks/bench_sessions.py
 
 clean:
 	rm -rf $(VENV) out

@@ -53,9 +53,14 @@ def test_one_failure_is_reported_and_the_rest_go_on(folder, tmp_path) -> None:
     # the batch folder is replaced as a whole: a job of an earlier batch leaves no folder
     again = tmp_path / "again.yaml"
     again.write_text(yaml.safe_dump({**QUICK, "name": "again"}))
-    plan_batch(again, out, workers=1, progress=False)
+    plan_batch(again, out, workers=1, progress=False, format="parquet")
     assert {p.name for p in out.iterdir()} == {"again", "summary.csv", "summary.json",
                                                 MANIFEST}
+    from prs3opt import read_plan
+
+    assert {"plan.parquet", "setpoints.parquet"} <= {p.name for p in (out / "again").iterdir()}
+    assert not (out / "again" / "plan.csv").exists()
+    assert read_plan(out / "again").shape[0] > 2000
     assert (out / "again" / MANIFEST).is_file() and (out / "again" / "report.json").is_file()
     assert not [p for p in tmp_path.iterdir() if ".prs3opt-" in p.name]
 

@@ -108,3 +108,12 @@ def test_unreachable_motion_names_the_sample(
     err = capsys.readouterr().err
     assert "WorkspaceError" in err and "sample " in err and "t = " in err
     assert not out.exists()
+
+
+def test_an_unknown_table_format_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                         ) -> None:
+    for command in (["plan", "circumduction"], ["session", "default"]):
+        assert main([*command, "--out", str(tmp_path / "o"), "--format", "xlsx"]) == 2
+        err = capsys.readouterr().err
+        assert "--format" in err and "parquet" in err
+    assert not (tmp_path / "o").exists()
