@@ -362,7 +362,7 @@ class SessionPlan:
             "patient": {"name": self.patient.name, "source": self.patient.source,
                         "side": self.patient.side},
             "duration": self.duration, "planning_time_s": self.planning_time,
-            "timings_s": dict(self.timings),
+            "timings_s": dict(self.timings), "parts": dict(self.parts),
             "dense_rate": float((d.t.size - 1) / max(d.t[-1], 1e-12)),
             "items": items,
             "joins": self.joins(),

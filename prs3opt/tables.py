@@ -54,7 +54,9 @@ FORMATS = ("csv", "parquet")
 #: Significant digits of every number in a CSV table.
 DIGITS = 10
 #: Rows per Parquet row group (and per CSV write).
-ROWS_PER_GROUP = 1 << 16
+ROWS_PER_GROUP = 1 << 17
+#: zstd level of the Parquet tables.
+ZSTD_LEVEL = 3
 
 
 @dataclass(frozen=True)
@@ -155,7 +157,7 @@ def write_parquet(f: BinaryIO, header: Sequence[str], blocks: Iterable[Block],
     schema = pa.schema([pa.field(c, pa.float64()) for c in cols], metadata=meta)
     plain = [c for c in cols if c in varying]
     writer = pq.ParquetWriter(
-        f, schema, compression="zstd", compression_level=3,
+        f, schema, compression="zstd", compression_level=ZSTD_LEVEL,
         use_dictionary=[c for c in cols if c not in varying],
         column_encoding={c: "BYTE_STREAM_SPLIT" for c in plain} or None,
         dictionary_pagesize_limit=1 << 24, write_statistics=False)
