@@ -3,11 +3,12 @@
 Cases, each planned and written (``prs3opt session`` without the PDF) in a fresh process so
 that its peak memory is its own:
 
-* ``default``: configs/sessions/default.yaml as shipped (about 64 s of motion);
+* ``default``: configs/sessions/default.yaml as shipped (about 70 s of motion);
 * ``mid``: the same items at 40/30/20 repetitions (about 10 min);
-* ``long``: the same items at 100/100/50 repetitions (about 26 min);
+* ``long``: the same items at 100/100/50 repetitions (about 29 min);
 * ``sine1000``: one item, a 2 s sine of 0.2 rad in beta (faded in and out over 0.5 s, so
-  that it starts and ends at rest), 1000 repetitions back to back (about 33 min).
+  that it starts and ends at rest), 1000 repetitions back to back (about 39 min: shaped,
+  slower where a limit needs it).
 
 For each: wall time (planning + writing), the phases' times, peak resident memory of the
 process (``resource.getrusage(RUSAGE_SELF).ru_maxrss``) and the size of the output folder.
@@ -143,8 +144,10 @@ def main() -> None:
                 continue
             row = json.loads(res.stdout.strip().splitlines()[-1])
             rows.append(row)
+            parts = row["parts"]
             print(f"{case:9s} {row['duration_s'] / 60:6.1f} min, {row['repetitions']:5d} reps"
-                  f" ({row['distinct']} distinct): wall {row['wall_s']:7.1f} s (plan"
+                  f" ({row['distinct']} distinct; {parts.get('slots')} parts,"
+                  f" {parts.get('sampled')} sampled): wall {row['wall_s']:7.1f} s (plan"
                   f" {row['plan_s']:.1f}, write {row['write_s']:.1f}), peak RSS"
                   f" {row['peak_rss_mb']:7.0f} MB, outputs {row['output_mb']:7.1f} MB")
             print("          phases: " + ", ".join(f"{k} {v:.1f} s"
