@@ -336,3 +336,24 @@ def test_the_ankle_report_from_the_parts_is_the_whole_sessions(short_session) ->
     assert g["directions"] == pytest.approx(w["directions"], rel=1e-12, abs=1e-18)
     i = int(np.argmin(np.abs(sp.dense.t - g["time"])))  # the time of a largest sample
     assert abs(sp.dense.t[i] - g["time"]) < 1e-9
+
+
+def test_a_stream_that_fails_leaves_the_folder_as_it_was(tmp_path) -> None:
+    from prs3opt.io import FolderWriter, write_folder
+
+    out = tmp_path / "out"
+    write_folder(out, {"a.txt": b"old"}, command="t")
+
+    def half(f) -> None:
+        f.write(b"x" * 1000)
+        raise RuntimeError("interrupted while writing")
+
+    with pytest.raises(RuntimeError), FolderWriter(out, command="t") as w:
+        w.add_stream("plan.csv", half)
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["a.txt"]
+    assert not [p for p in tmp_path.iterdir() if ".prs3opt-" in p.name]
+    with FolderWriter(out, command="t") as w:
+        w.add_stream("plan.csv", lambda f: f.write(b"t\n0\n"))
+        with pytest.raises(ValueError):
+            w.add_stream("report.json", lambda f: None)  # deferred names are not streamed
+    assert (out / "plan.csv").read_bytes() == b"t\n0\n" and not (out / "a.txt").exists()
