@@ -25,11 +25,14 @@ Planning (:func:`plan_session`): every distinct repetition (item and amplitude) 
 once with :func:`prs3opt.plan.plan_exercise` (each starts and ends at rest at the session's
 common pose, and is verified densely on its own); identical repetitions reuse that plan
 when the patient's load does not depend on time. The repetitions and the rests between them
-are joined at rest into one trajectory (:mod:`prs3opt.session_trajectory`), which is
-verified *as a whole* on a dense grid against the session's limits with
-:func:`prs3opt.verify.verify` (the same checks as every plan), and turned into one Ruckig
-setpoint stream with its safe-stop envelope by the same function as an exercise's
-(:func:`prs3opt.pipeline.stream_for`). The report data is made by
+are joined at rest into one trajectory (:mod:`prs3opt.session_trajectory`), every
+repetition starting on a control cycle, which is verified *as a whole* on a dense grid
+against the session's limits (:func:`prs3opt.verify.dense_margins`, the same checks as every
+plan) and turned into one Ruckig setpoint stream with its safe-stop envelope by the same
+function as an exercise's (:func:`prs3opt.pipeline.stream_for`). Both are made from the
+session's distinct parts, each sampled, checked and streamed once and copied where it
+recurs, the joins checked (:mod:`prs3opt.session_assembly`): a session costs its distinct
+content, not its length. The report data is made by
 :func:`prs3opt.report.session_report`; :func:`prs3opt.outputs.write_session_plan` writes
 plan.csv, setpoints.csv, report.json, the figures, report.html and report.pdf as one folder,
 only after every check has passed.
@@ -77,7 +80,7 @@ from prs3opt.exercise import (
     with_patient_limits,
 )
 from prs3opt.limits import Margin, passed
-from prs3opt.model.ankle import ankle_report, ankle_target
+from prs3opt.model.ankle import ankle_target
 from prs3opt.model.load import Load
 from prs3opt.model.robot import Robot, load_robot
 from prs3opt.ocp import OcpProblem, time_invariant_load
@@ -92,6 +95,15 @@ from prs3opt.plan import (
     solve_within_limits,
 )
 from prs3opt.progress import phase, scope, steps
+from prs3opt.session_assembly import (
+    direct_dense,
+    on_cycle,
+    session_ankle_report,
+    session_dense,
+    session_margins,
+    session_slots,
+    session_stream,
+)
 from prs3opt.session_config import (
     MOVEMENTS,
     SessionConfig,
@@ -107,7 +119,7 @@ from prs3opt.session_trajectory import (
     segment_trajectory,
 )
 from prs3opt.units import platform_angles, to_deg
-from prs3opt.verify import Verification, verification_error, verify
+from prs3opt.verify import Verification, dense_margins, verification_error
 
 __all__ = [
     "MOVEMENTS",
@@ -143,9 +155,10 @@ def movement_reference(item: SessionItem, side: str, scale: float = 1.0, *,
     dorsiflexion_plantarflexion and inversion_eversion: minimum-jerk ramps neutral -> first
     end range -> hold -> other end range -> hold -> neutral, each ramp timed so that its
     peak speed is ``item.speed``. circumduction: a ramp to the ellipse's centre, ``turns``
-    turns of the ellipse through the four end ranges with a half-turn fade in and out, and
-    a ramp back. ``scale`` multiplies the end ranges (warm-up); the speed is kept.
-    ``anatomical``: anatomical angles (inversion, plantarflexion; either foot's signs).
+    full turns of the ellipse through the four end ranges, with a half-turn fade in before
+    and a half-turn fade out after them (``turns + 1`` cycles), and a ramp back. ``scale``
+    multiplies the end ranges (warm-up); the speed is kept. ``anatomical``: anatomical
+    angles (inversion, plantarflexion; either foot's signs).
     """
     side = "right" if anatomical else side
     v = float(item.speed or 1.0)
@@ -176,8 +189,10 @@ def movement_reference(item: SessionItem, side: str, scale: float = 1.0, *,
         sa, sb = max(0.5 * (a_hi - a_lo), 1e-4), max(0.5 * (b_hi - b_lo), 1e-4)
         period = max(2 * np.pi * max(sa, sb) / v, 1.0)
         ramp_to(ca_, cb_)
+        # the fades (half a turn each) come on top of the prescribed turns, which are all
+        # at the full range: turns + 1 cycles
         parts.append(CircumductionSpec(center=(0.0, ca_, cb_), semi_axes=(sa, sb),
-                                       period=period, cycles=item.turns, fade=period / 2))
+                                       period=period, cycles=item.turns + 1, fade=period / 2))
         ramp_to(0.0, 0.0)
     else:
         if item.movement == "dorsiflexion_plantarflexion":
@@ -272,6 +287,9 @@ class SessionPlan:
     safe_stop: Any
     planning_time: float = 0.0
     timings: dict[str, float] = field(default_factory=dict)
+    #: The session's parts between control cycles (``slots``) and how many of them were
+    #: sampled and streamed (the distinct ones; :mod:`prs3opt.session_assembly`).
+    parts: dict[str, int] = field(default_factory=dict)
 
     @property
     def exercise(self) -> SessionConfig:
@@ -354,13 +372,13 @@ class SessionPlan:
             "patient": {"name": self.patient.name, "source": self.patient.source,
                         "side": self.patient.side},
             "duration": self.duration, "planning_time_s": self.planning_time,
-            "timings_s": dict(self.timings),
+            "timings_s": dict(self.timings), "parts": dict(self.parts),
             "dense_rate": float((d.t.size - 1) / max(d.t[-1], 1e-12)),
             "items": items,
             "joins": self.joins(),
             "margins": {k: m.to_dict() for k, m in self.verification.margins.items()},
             "limits": self.problem.limits.model_dump(),
-            **ankle_report(self.problem, d),
+            **session_ankle_report(self.problem, d),
             "notes": list(self.session.notes),
             "setpoints": self.setpoints.summary(),
             "safe_stop": self.safe_stop.to_dict(),
@@ -689,9 +707,10 @@ def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
     limits = with_patient_limits(session_ex.limits_for(robot.limits), patient)
     ankle = ankle_target(patient, session.pivot or "platform", patient.ankle.axes is not None)
     t_verify = t_smooth = 0.0
+    n_stream = 0
     phase("joining the repetitions and the rests at rest")
     for rnd in range(SESSION_ROUNDS + 1):
-        segs = _timeline(session, jobs, planned, pose)
+        segs = _timeline(session, jobs, planned, pose, robot.config.drive.control_rate)
         problem = OcpProblem(
             robot=robot, reference=JoinedReference(segs), mode="track", limits=limits,
             rom=patient.angle_bounds(), load=load, stiffness=patient.ankle.stiffness,
@@ -701,8 +720,16 @@ def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
         phase(f"verifying the whole session ({segs[-1].start + segs[-1].duration:.1f} s) at"
               f" {session.rate / 1e3:g} kHz against every limit")
         t1 = time.perf_counter()
-        verification = verify(problem, SessionTrajectory(segs), session.rate,
-                              raise_on_violation=False)
+        slots = session_slots(segs, robot.config.drive.control_rate)
+        reuse = time_invariant_load(problem)  # else nothing recurs: the direct way
+        if reuse:
+            dense, n_dense = session_dense(problem, segs, slots, session.rate)
+        else:
+            dense, n_dense = direct_dense(problem, segs, slots, session.rate), len(slots)
+        margins = session_margins(problem, dense) if reuse else None
+        if margins is None:  # the whole, sample by sample
+            margins = dense_margins(dense, problem.limits, problem.rom, problem.ankle)
+        verification = Verification(dense, margins)
         t_verify += time.perf_counter() - t1
         failure = (verification_error(verification.violations, session.rate,
                                       "the whole session") if verification.violations else None)
@@ -710,7 +737,13 @@ def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
             t2 = time.perf_counter()
             phase("making the setpoint stream (Ruckig), re-checking it, and its safe stop")
             try:
-                sp, stop = stream_for(problem, verification.dense, SessionTrajectory(segs))
+                sp = stop = None
+                if reuse:
+                    sp, stop, n_stream = session_stream(problem, dense, segs, slots,
+                                                        stream=stream_for)
+                if sp is None or stop is None:
+                    sp, stop = stream_for(problem, dense, SessionTrajectory(segs))
+                    n_stream = len(slots)
             except VerificationError as exc:
                 failure = exc
             t_smooth += time.perf_counter() - t2
@@ -728,7 +761,8 @@ def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
                        tuple(RepetitionPlan(k, s, p) for (k, s), p in planned.items()),
                        problem, verification, sp, stop, time.perf_counter() - t_start,
                        {"plan_repetitions": t_plan, "verify_session": t_verify,
-                        "setpoints": t_smooth})
+                        "setpoints": t_smooth},
+                       parts={"slots": len(slots), "sampled": n_dense, "streamed": n_stream})
 
 
 #: Most re-plans of a session whose whole plan or stream passes a limit that its
@@ -737,17 +771,24 @@ SESSION_ROUNDS = 2
 
 
 def _timeline(session: SessionConfig, jobs: list, planned: dict[tuple[int, float], Plan],
-              pose: tuple[float, float, float]) -> tuple[Segment, ...]:
-    """The session's repetitions and rests, in order, joined at the rest pose."""
+              pose: tuple[float, float, float], rate: float) -> tuple[Segment, ...]:
+    """The session's repetitions and rests, in order, joined at the rest pose.
+
+    Every rest ends on a control cycle (``rate``, Hz; it is lengthened by less than one
+    cycle, and a rest of less than one cycle follows a repetition that would otherwise end
+    off the cycle), so that every repetition starts on a cycle: its setpoints are then the
+    same wherever it falls (:mod:`prs3opt.session_assembly`)."""
     segments: list[Segment] = []
     clock = ref_clock = 0.0
 
     def rest(duration: float) -> None:
         nonlocal clock, ref_clock
+        duration = on_cycle(clock + duration, rate) - clock
         if duration > 0:
             segments.append(Segment("rest", clock, duration, ref_clock, duration, pose=pose))
             clock += duration
             ref_clock += duration
+        clock = on_cycle(clock, rate)
 
     rest(session.rest_start_s)
     for idx, (k, scales, between, _ex) in enumerate(jobs):
@@ -758,7 +799,7 @@ def _timeline(session: SessionConfig, jobs: list, planned: dict[tuple[int, float
                     raise ConfigError(
                         f"{session.source}: items[{k}]: the patient's load depends on time, so"
                         " repetitions cannot share one plan; plan the exercise on its own")
-                rest(between)
+            rest(between if r > 0 else 0.0)
             segments.append(Segment("repetition", clock, plan.duration, ref_clock,
                                     plan.problem.reference.duration, item=k, repetition=r,
                                     scale=s, plan=plan, pose=pose))
