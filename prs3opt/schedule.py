@@ -36,6 +36,7 @@ import numpy as np
 from prs3opt.limits import nominal_bounds
 from prs3opt.ocp import OcpProblem, OcpSolution, solve_ocp
 from prs3opt.ocp.trajectories import PathTrajectory, PiecewiseCubic
+from prs3opt.progress import phase
 from prs3opt.reachability import (
     DEFAULT_STEP,
     Profile,
@@ -256,7 +257,11 @@ def solve_time_optimal(problem: OcpProblem, *, warm_start: OcpSolution | None = 
     # the bound does not depend on the back-off: a re-plan of the same problem reuses it
     kept = warm_start.stats.get("bound") if warm_start is not None else None
     key = _bound_key(problem)
-    bound = kept[1] if kept is not None and key and kept[0] == key else certificate(problem, 0.0)
+    if kept is not None and key and kept[0] == key:
+        bound = kept[1]
+    else:
+        phase("the jerk-free time-optimal bound (TOPP-RA)")
+        bound = certificate(problem, 0.0)
     free = [_plan_free(problem, r) for r in runs]
     plan_profile = None
     if bound is not None and any(free):
@@ -273,6 +278,8 @@ def solve_time_optimal(problem: OcpProblem, *, warm_start: OcpSolution | None = 
             solutions.append(None)
             cubics.append(_run_cubic(plan_profile, run))
             continue
+        if len(runs) > 1:
+            phase(f"run {i + 1} of {len(runs)} of the motion")
         sub = _run_problem(problem, run, shares[i], clock)
         old = previous[i] if i < len(previous) else None
         old = old if old is not None and old.key == sub.key and sub.key else None
