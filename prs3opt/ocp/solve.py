@@ -89,7 +89,8 @@ class OcpSolution:
     parts : tuple of OcpSolution
         A plan assembled from several solves (``time_optimal``'s runs,
         :mod:`prs3opt.schedule`): each run's own solution, in order (to warm start each run
-        from its own); empty for a single solve.
+        from its own; None for a run whose plan is the jerk-free profile); empty for a
+        single solve.
     """
 
     trajectory: JointTrajectory | PathTrajectory
@@ -318,7 +319,7 @@ def solve_ocp(problem: OcpProblem, *, warm_start: OcpSolution | None = None,
         Default: the one the options ask for (:func:`transcription_for`).
     guess : PathTrajectory or JointTrajectory, optional
         A trajectory to start from when ``warm_start`` is not of the same structure (for
-        ``time_optimal``, the jerk-free profile of the reachability stage,
+        ``time_optimal``'s runs, a constant pace with the jerk-free optimum's duration,
         :mod:`prs3opt.schedule`); interpolated onto the NLP's grid.
 
     Returns
