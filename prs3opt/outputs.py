@@ -166,7 +166,7 @@ def plan_tables(dense: Any, setpoints: Any = None, problem: Any = None, fmt: str
         header, blocks = _dense_blocks(dense)
         write_table(f, fmt, header, blocks, units=CSV_UNITS, kind="plan",
                     varying=("t", "progress"), duration=duration,
-                    progress=lambda: checkpoint("write"))
+                    progress=lambda: checkpoint("table"))
 
     out[table_name("plan", fmt)] = plan_writer
     if setpoints is not None:
@@ -174,7 +174,7 @@ def plan_tables(dense: Any, setpoints: Any = None, problem: Any = None, fmt: str
             header, blocks = _setpoint_blocks(setpoints)
             write_table(f, fmt, header, blocks, units=SETPOINT_UNITS, kind="setpoints",
                         varying=("t",), duration=duration,
-                        progress=lambda: checkpoint("write"))
+                        progress=lambda: checkpoint("table"))
 
         out[table_name("setpoints", fmt)] = setpoint_writer
     return out
