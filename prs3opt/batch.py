@@ -384,9 +384,9 @@ def _plan_batch(targets: str | Path | Sequence[str | Path], out: Path, *,
                 intervals: int | None, mode: str | None, format: str = "csv") -> BatchResult:
     """:func:`plan_batch`, reporting each job to the installed progress as it ends."""
     from prs3opt.io import FolderWriter
-    from prs3opt.tables import table_name
+    from prs3opt.tables import resolve_format
 
-    table_name("plan", format)  # an unknown format, before any work
+    resolve_format(format, 0)  # an unknown format, before any work
     t0 = time.perf_counter()
     jobs = jobs_for(targets, patients=patients, intervals=intervals, mode=mode)
     if format != "csv":

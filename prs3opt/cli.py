@@ -59,7 +59,7 @@ from prs3opt.exceptions import (
     WorkspaceError,
 )
 from prs3opt.interrupts import Interrupted, handlers
-from prs3opt.tables import FORMATS
+from prs3opt.tables import AUTO_CSV_ROWS, FORMAT_CHOICES
 
 __all__ = ["main", "build_parser"]
 
@@ -259,7 +259,16 @@ def _print_plan_summary(args: argparse.Namespace, rp, written: dict) -> None:
     if rp.servo is not None:
         ok = "meets" if rp.servo.ok else "DOES NOT meet"
         print(f"servo: {ok} its target; see servo.json")
+    _say_format(args, written)
     print(f"wrote {len(written)} files into {_out(args)}")
+
+
+def _say_format(args: argparse.Namespace, written: dict) -> None:
+    """Say why the tables are Parquet when ``--format auto`` chose it."""
+    if getattr(args, "format", None) == "auto" and any(
+            str(n).endswith(".parquet") for n in written):
+        print(f"tables in Parquet: more than the {AUTO_CSV_ROWS:,} rows a spreadsheet opens"
+              " (read them with prs3opt.read_plan; --format csv for CSV)")
 
 
 def _progress(args: argparse.Namespace, title: str):
@@ -335,6 +344,7 @@ def cmd_session(args: argparse.Namespace) -> int:
     print(f"whole session verified at {rep['dense_rate'] / 1e3:.0f} kHz: {peaks}")
     for w in rep["warnings"]:
         print(f"warning: {w}")
+    _say_format(args, written)
     print(f"wrote {len(written)} files into {_out(args)} (open report.html)")
     return 0
 
@@ -485,8 +495,10 @@ def build_parser() -> argparse.ArgumentParser:
         return sp
 
     ex = "exercise YAML file (with a motion: block)"
-    format_help = ("format of plan and setpoints: csv (10 significant digits, SI; the"
-                   " default) or parquet (float64, compressed: for long sessions)")
+    format_help = ("format of plan and setpoints: csv (10 significant digits, SI), parquet"
+                   " (float64, compressed: for long sessions) or auto (the default: csv up"
+                   " to the 1,048,575 rows a spreadsheet opens, about 17 min at 1 kHz,"
+                   " parquet beyond)")
     intervals_help = f"number of OCP intervals ({MIN_INTERVALS} .. {MAX_INTERVALS})"
     limit_help = ("tighten a limit of the robot file (repeatable): KEY=VALUE with the keys of"
                   " limits: in SI, angles with their unit (force_max=120,"
@@ -518,7 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
         pl.add_argument("--intervals", type=scalar, help=intervals_help)
         pl.add_argument("--limit", action="append", type=limit_item, metavar="KEY=VALUE",
                         help=limit_help)
-        pl.add_argument("--format", choices=list(FORMATS), default="csv", help=format_help)
+        pl.add_argument("--format", choices=list(FORMAT_CHOICES), default="auto", help=format_help)
         if name == "plan":
             pl.add_argument("--servo", action="store_true",
                             help="also design the servo and simulate the closed loop")
@@ -531,7 +543,7 @@ def build_parser() -> argparse.ArgumentParser:
     se.add_argument("--limit", action="append", type=limit_item, metavar="KEY=VALUE",
                     help=limit_help)
     se.add_argument("--no-pdf", action="store_true", help="do not write report.pdf")
-    se.add_argument("--format", choices=list(FORMATS), default="csv", help=format_help)
+    se.add_argument("--format", choices=list(FORMAT_CHOICES), default="auto", help=format_help)
     se.add_argument("--no-progress", action="store_true", help="no progress display")
     ba = sub.add_parser("batch", help="plan many exercises, sessions or patients in parallel",
                         description=cmd_batch.__doc__)
@@ -548,7 +560,7 @@ def build_parser() -> argparse.ArgumentParser:
     ba.add_argument("--intervals", type=scalar, help=intervals_help)
     ba.add_argument("--mode", choices=["track", "time_optimal", "shaped"],
                     help="override the exercises' mode")
-    ba.add_argument("--format", choices=list(FORMATS), default="csv", help=format_help)
+    ba.add_argument("--format", choices=list(FORMAT_CHOICES), default="auto", help=format_help)
     ba.add_argument("--no-progress", action="store_true", help="no progress display")
     ba.set_defaults(func=cmd_batch)
     mj = add("export-mjcf", cmd_export_mjcf, "write the MuJoCo model of a robot", "robot",

@@ -31,6 +31,7 @@ from prs3opt.tables import (
     ROWS_PER_GROUP,
     Block,
     check_rounded,
+    resolve_format,
     table_name,
     write_table,
 )
@@ -156,6 +157,7 @@ def plan_tables(dense: Any, setpoints: Any = None, problem: Any = None, fmt: str
     from prs3opt.stream.setpoints import SETPOINT_UNITS
 
     out: Tables = {}
+    fmt = resolve_format(fmt, len(dense.t))
     if fmt == "csv" and problem is not None:
         for part in _parts(dense):
             check_rounded(part.t, {"H": part.H, "F": part.F}, problem.limits, "plan.csv")

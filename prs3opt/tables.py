@@ -1,9 +1,12 @@
 """The plan and setpoint tables as files, CSV or Parquet, written block by block; read back.
 
-Formats (:data:`FORMATS`, ``--format`` on ``plan``, ``session``, ``batch`` and
-``programme``):
+Formats (:data:`FORMATS`, ``--format`` on ``plan``, ``servo``, ``session`` and ``batch``;
+the command line's default ``auto`` writes CSV for tables a spreadsheet opens, at most
+:data:`AUTO_CSV_ROWS` rows (17 minutes at 1 kHz), and Parquet for longer ones, and says so:
+a 30-minute session's CSV tables would be about a gigabyte that no spreadsheet opens,
+its Parquet tables under 100 MB; :func:`resolve_format`):
 
-``csv`` (the default: what the documentation describes and any spreadsheet opens)
+``csv`` (what the documentation describes and any spreadsheet opens)
     plan.csv and setpoints.csv, a header line of the documented column names, then one row
     per sample, every number in SI with :data:`DIGITS` significant digits (``%.10g``).
     Ten digits round a value by at most half a unit in its tenth digit: 5e-11 to 5e-10 of
@@ -45,12 +48,17 @@ import numpy as np
 from prs3opt.exceptions import ConfigError, VerificationError
 from prs3opt.limits import margin_of, slider_key
 
-__all__ = ["FORMATS", "DIGITS", "Block", "table_name", "time_format", "write_csv",
-           "write_parquet", "write_table", "table_bytes", "rounded", "check_rounded", "read_table",
-           "read_plan", "read_setpoints"]
+__all__ = ["FORMATS", "FORMAT_CHOICES", "AUTO_CSV_ROWS", "resolve_format", "DIGITS", "Block",
+           "table_name", "time_format", "write_csv", "write_parquet", "write_table",
+           "table_bytes", "rounded", "check_rounded", "read_table", "read_plan",
+           "read_setpoints"]
 
 #: The table formats.
 FORMATS = ("csv", "parquet")
+#: The ``--format`` choices: ``auto`` picks one of :data:`FORMATS` (:func:`resolve_format`).
+FORMAT_CHOICES = ("auto", *FORMATS)
+#: Most rows ``auto`` writes as CSV: a spreadsheet's 1,048,576 rows, the header included.
+AUTO_CSV_ROWS = 1_048_575
 #: Significant digits of every number in a CSV table.
 DIGITS = 10
 #: Rows per Parquet row group (and per CSV write).
@@ -67,6 +75,22 @@ class Block:
 
     key: Hashable | None
     table: np.ndarray
+
+
+def resolve_format(fmt: str, rows: int) -> str:
+    """The format of a table of ``rows`` rows: ``fmt`` itself, or for ``auto`` CSV up to
+    :data:`AUTO_CSV_ROWS` rows and Parquet beyond.
+
+    Raises
+    ------
+    ConfigError
+        ``fmt`` is not one of :data:`FORMAT_CHOICES`.
+    """
+    if fmt == "auto":
+        return "csv" if rows <= AUTO_CSV_ROWS else "parquet"
+    if fmt not in FORMATS:
+        raise ConfigError(f"--format {fmt!r}: allowed {', '.join(FORMAT_CHOICES)}")
+    return fmt
 
 
 def table_name(stem: str, fmt: str) -> str:

@@ -117,3 +117,39 @@ def test_an_unknown_table_format_exits_2(tmp_path: Path, capsys: pytest.CaptureF
         err = capsys.readouterr().err
         assert "--format" in err and "parquet" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_auto_format_is_csv_for_a_spreadsheet_and_parquet_beyond(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+        ) -> None:
+    import yaml
+
+    from prs3opt import tables
+    from prs3opt.exceptions import ConfigError
+
+    assert tables.resolve_format("auto", tables.AUTO_CSV_ROWS) == "csv"
+    assert tables.resolve_format("auto", tables.AUTO_CSV_ROWS + 1) == "parquet"
+    assert tables.resolve_format("csv", 10**8) == "csv"
+    assert tables.resolve_format("parquet", 1) == "parquet"
+    with pytest.raises(ConfigError, match="auto, csv, parquet"):
+        tables.resolve_format("xlsx", 1)
+    exercise = tmp_path / "quick.yaml"
+    exercise.write_text(yaml.safe_dump({
+        "name": "quick", "robot": "paper", "patient": "default", "mode": "shaped",
+        "reference": {"type": "ramp", "duration": 1.0, "to": [0.0, 0.0, 0.1]},
+        "ocp": {"intervals": 20}}))
+    assert main(["plan", str(exercise), "--out", str(tmp_path / "a"), "--no-progress"]) == 0
+    assert "tables in Parquet" not in capsys.readouterr().out
+    assert {"plan.csv", "setpoints.csv"} <= {p.name for p in (tmp_path / "a").iterdir()}
+    # a table longer than the spreadsheet's rows (made short here) goes to Parquet, said once
+    monkeypatch.setattr(tables, "AUTO_CSV_ROWS", 100)
+    assert main(["plan", str(exercise), "--out", str(tmp_path / "b"), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("tables in Parquet") == 1
+    names = {p.name for p in (tmp_path / "b").iterdir()}
+    assert {"plan.parquet", "setpoints.parquet"} <= names and "plan.csv" not in names
+    assert tables.read_plan(tmp_path / "b").shape[0] > 100
+    # --format csv forces CSV at any length
+    assert main(["plan", str(exercise), "--out", str(tmp_path / "c"), "--no-progress",
+                 "--format", "csv"]) == 0
+    assert "plan.csv" in {p.name for p in (tmp_path / "c").iterdir()}
