@@ -32,8 +32,9 @@ QUICK = {"name": "quick", "robot": str(ROOT / "configs/robot/paper.yaml"),
              {"type": "ramp", "duration": 1.0, "to": [0.0, 0.0, 0.15]},
              {"type": "ramp", "duration": 1.0, "to": [0.0, 0.0, 0.0]}]},
          "ocp": {"intervals": 20}}
-# far too slow a speed limit: IPOPT iterates for about 30 s before giving up
-SLOW = {**QUICK, "name": "slow", "speed_limit": 0.03,
+# a slider jerk limit far too low to fit in max_stretch: IPOPT iterates for minutes (the
+# pre-solve diagnosis refuses a speed limit too low at once, but does not bound the jerk)
+SLOW = {**QUICK, "name": "slow", "limits": {"slider_jerk": 0.02},
         "ocp": {"intervals": 40, "max_iter": 20000}}
 SESSION = {"name": "tiny", "robot": "paper", "patient": "default", "rest_start_s": 0.5,
            "rest_end_s": 0.5, "intervals": 20,
@@ -140,7 +141,7 @@ def test_a_signal_during_ipopt_is_an_interruption_not_an_infeasible_plan(
     t0 = time.monotonic()
     status, err = _interrupt(["plan", str(files["slow"]), "--out", str(old_folder)],
                                 "solve", signum, tmp_path, wait=0.0, delay=0.5)
-    assert time.monotonic() - t0 < 20  # IPOPT alone would take about 30 s
+    assert time.monotonic() - t0 < 20  # IPOPT alone would take minutes
     assert status == 128 + signum, err
     assert err.splitlines() == [f"prs3opt: interrupted by {signal.Signals(signum).name}"]
     assert "InfeasiblePlan" not in err
@@ -193,7 +194,7 @@ def test_a_full_disk_is_refused_in_one_line_and_the_old_folder_stays(files, old_
 def test_an_unusable_out_is_refused_before_any_work(files, tmp_path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("mine")
-    # the slow exercise would take 30 s and exit 3: a quick 2 proves the check comes first
+    # the slow exercise would take minutes and exit 3: a quick 2 proves the check comes first
     for out in (blocker, blocker / "sub"):
         t0 = time.monotonic()
         proc = subprocess.run([*COMMAND, "plan", str(files["slow"]), "--out", str(out)],
@@ -215,7 +216,7 @@ def test_an_interrupted_batch_stops_its_workers_and_leaves_the_old_folder(files,
     t0 = time.monotonic()
     status, err = _interrupt(["batch", str(jobs), "--out", str(old_folder), "--workers", "2",
                               "--no-progress"], "batch_job", signal.SIGTERM, tmp_path)
-    assert time.monotonic() - t0 < 25  # the slow job alone takes about 30 s
+    assert time.monotonic() - t0 < 25  # the slow job alone takes minutes
     assert status == 143
     assert err.splitlines() == ["prs3opt: interrupted by SIGTERM"]
     assert _snapshot(old_folder) == before

@@ -122,9 +122,9 @@ def check_ankle(problem: OcpProblem, t: np.ndarray, q: np.ndarray) -> None:
     raise InfeasiblePlan(
         f"ankle_misalignment_max: {where} the patient's ankle centre up to {1e3 * need:.1f} mm"
         f" from its place ({1e3 * horizontal[w]:.1f} mm horizontally, {1e3 * vertical[w]:.1f}"
-        f" mm vertically) at reference sample {i} (t = {t[i]:.4g} s), beyond the limit of"
+        f" mm vertically) at t = {t[i]:.3f} s, beyond the limit of"
         f" {1e3 * bound:.1f} mm by {1e3 * (need - bound):.2f} mm; this {what} needs"
-        f" ankle_misalignment_max >= {_up(need):.4g} m{pivot}",
+        f" ankle_misalignment_max >= {1e3 * _up(need):.4g} mm{pivot}",
         limit="ankle_misalignment_max",
         details={"sample": i, "time": float(t[i]), "pose": q[i].tolist(), "value": need,
                  "bound": float(bound), "excess": need - float(bound), "required": need,
