@@ -61,7 +61,7 @@ LAYERS = (
     ("report", ("prs3opt.report",)),
     ("pipeline", ("prs3opt.pipeline",)),
     ("therapy", ("prs3opt.session", "prs3opt.session_trajectory", "prs3opt.session_assembly",
-                 "prs3opt.programme")),
+                 "prs3opt.session_diagnosis", "prs3opt.programme")),
     ("writer", ("prs3opt.tables", "prs3opt.outputs")),
     ("identification", ("prs3opt.identification",)),
     ("batch", ("prs3opt.batch",)),
