@@ -228,7 +228,8 @@ def _plan_options(args: argparse.Namespace) -> tuple[object, dict]:
 def _readable(margin: float, bound: float, unit: str) -> tuple[float, float, str]:
     """A margin and its bound in the units a person reads: degrees for angles."""
     scale = {"rad": ("deg", 180.0 / math.pi), "rad/s": ("deg/s", 180.0 / math.pi),
-             "m": ("mm", 1e3), "m/s": ("mm/s", 1e3)}.get(unit)
+             "m": ("mm", 1e3), "m/s": ("mm/s", 1e3), "m/s^2": ("mm/s^2", 1e3),
+             "m/s^3": ("mm/s^3", 1e3)}.get(unit)
     if scale is None:
         return margin, bound, unit
     return margin * scale[1], bound * scale[1], scale[0]
