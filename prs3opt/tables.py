@@ -280,6 +280,10 @@ def check_rounded(t: np.ndarray, columns: dict[str, np.ndarray], limits: Any,
 
 
 # ====================================================================== reading
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
 def _find(path: str | Path, stem: str) -> Path:
     p = Path(path)
     if p.is_dir():
@@ -292,30 +296,56 @@ def _find(path: str | Path, stem: str) -> Path:
     return p
 
 
+def _read_parquet(p: Path) -> tuple[Any, Any]:
+    """A Parquet table's frame (float64) and the units of its metadata (None: none)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        tab = pq.read_table(p)
+    except pa.ArrowException as exc:
+        raise ConfigError(f"{p}: cannot be read as a table: {_one_line(exc)}") from None
+    bad = [f"{f.name} ({f.type})" for f in tab.schema
+           if not (pa.types.is_floating(f.type) or pa.types.is_integer(f.type))]
+    if bad:
+        raise ConfigError(f"{p}: column {', '.join(bad)}; allowed: numbers")
+    try:
+        meta = json.loads((tab.schema.metadata or {}).get(b"prs3opt", b"{}"))
+    except (UnicodeDecodeError, ValueError):  # another writer's metadata: no units
+        meta = None
+    return tab.to_pandas().astype(float), (meta.get("units") if isinstance(meta, dict)
+                                           else None)
+
+
 def read_table(path: str | Path, units: dict[str, str] | None = None) -> Any:
     """A CSV or Parquet table as a :class:`pandas.DataFrame` (float64 columns), with
-    ``attrs["units"]`` (from the Parquet metadata, or ``units`` for a CSV) and
-    ``attrs["source"]``."""
+    ``attrs["units"]`` (from the Parquet metadata, else ``units``) and ``attrs["source"]``.
+
+    Raises
+    ------
+    ConfigError
+        An unknown suffix, a file that cannot be read as a table (damaged, another format),
+        or a column that is not numbers; one line.
+    """
     import pandas as pd
 
     p = Path(path)
     suffix = p.suffix.lower()
+    if suffix not in (".parquet", ".pq", ".csv"):
+        raise ConfigError(f"{p}: unknown table format {p.suffix!r}; allowed: .csv, .parquet")
     try:
-        if suffix in (".parquet", ".pq"):
-            import pyarrow.parquet as pq
-
-            tab = pq.read_table(p)
-            meta = json.loads((tab.schema.metadata or {}).get(b"prs3opt", b"{}"))
-            df = tab.to_pandas()
-            got = meta.get("units") or {}
-        elif suffix == ".csv":
+        if suffix == ".csv":
             df = pd.read_csv(p, dtype=float)
-            got = {}
+            got: Any = {}
         else:
-            raise ConfigError(f"{p}: unknown table format {p.suffix!r}; allowed: .csv,"
-                              " .parquet")
+            df, got = _read_parquet(p)
+    except ConfigError:
+        raise
     except (OSError, ValueError) as exc:
-        raise ConfigError(f"{p}: cannot be read as a table: {exc}") from None
+        raise ConfigError(f"{p}: cannot be read as a table: {_one_line(exc)}") from None
+    if not isinstance(got, dict):
+        got = {}
+    got = {str(k): v for k, v in got.items() if isinstance(v, str)}
     df.attrs["units"] = {c: got.get(c) or (units or {}).get(c, "") for c in df.columns}
     df.attrs["source"] = str(p)
     return df
