@@ -157,7 +157,8 @@ def plan_tables(dense: Any, setpoints: Any = None, problem: Any = None, fmt: str
     from prs3opt.stream.setpoints import SETPOINT_UNITS
 
     out: Tables = {}
-    fmt = resolve_format(fmt, len(dense.t))
+    rows = max(len(dense.t), 0 if setpoints is None else len(setpoints.t))
+    fmt = resolve_format(fmt, rows)  # both tables in one format, for the longer one
     if fmt == "csv" and problem is not None:
         for part in _parts(dense):
             check_rounded(part.t, {"H": part.H, "F": part.F}, problem.limits, "plan.csv")

@@ -4,7 +4,8 @@ Formats (:data:`FORMATS`, ``--format`` on ``plan``, ``servo``, ``session`` and `
 the command line's default ``auto`` writes CSV for tables a spreadsheet opens, at most
 :data:`AUTO_CSV_ROWS` rows (17 minutes at 1 kHz), and Parquet for longer ones, and says so:
 a 30-minute session's CSV tables would be about a gigabyte that no spreadsheet opens,
-its Parquet tables under 100 MB; :func:`resolve_format`):
+its Parquet tables under 100 MB; :func:`resolve_format`; the plan and setpoint tables
+share the format, chosen for the longer of them):
 
 ``csv`` (what the documentation describes and any spreadsheet opens)
     plan.csv and setpoints.csv, a header line of the documented column names, then one row

@@ -56,3 +56,30 @@ def test_an_unknown_format_is_named_once(tmp_path):
     with pytest.raises(ConfigError) as err:
         read_table(path)
     assert str(err.value) == f"{path}: unknown table format '.yaml'; allowed: .csv, .parquet"
+
+
+def test_auto_format_counts_the_setpoint_rows_too(tmp_path, monkeypatch, capsys):
+    """At a control rate above the check's 1 kHz the setpoint table is the longer one:
+    ``auto`` must not write it as a CSV longer than a spreadsheet opens."""
+    import yaml
+
+    from prs3opt import tables
+    from prs3opt.cli import main
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    text = (root / "configs/robot/paper.yaml").read_text()
+    assert "control_rate: 1000.0" in text
+    robot = tmp_path / "fast.yaml"
+    robot.write_text(text.replace("control_rate: 1000.0", "control_rate: 4000.0"))
+    exercise = tmp_path / "quick.yaml"
+    exercise.write_text(yaml.safe_dump({
+        "name": "quick", "robot": str(robot), "patient": "default", "mode": "shaped",
+        "reference": {"type": "ramp", "duration": 1.0, "to": [0.0, 0.0, 0.1]},
+        "ocp": {"intervals": 20}}))
+    monkeypatch.setattr(tables, "AUTO_CSV_ROWS", 2500)  # plan ~1000 rows, setpoints ~4000
+    assert main(["plan", str(exercise), "--out", str(tmp_path / "o"), "--no-progress"]) == 0
+    assert capsys.readouterr().err == ""
+    names = {p.name for p in (tmp_path / "o").iterdir()}
+    assert {"plan.parquet", "setpoints.parquet"} <= names, names
+    assert tables.read_plan(tmp_path / "o").shape[0] <= 2500
+    assert tables.read_setpoints(tmp_path / "o").shape[0] > 2500
