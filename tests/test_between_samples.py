@@ -204,3 +204,19 @@ def test_backoff_covers_small_peaks_and_refuses_large_ones(smooth_plan):
     # the same excess on the grid itself is backed off as ever
     grid = margin_of("force_max_2", [250.0 + 1.01 * limit], 250.0, [1.0])
     assert raised_backoff(problem, [grid], "dense", 1) is not None
+
+
+def test_a_wrench_undefined_between_the_samples_is_refused(smooth_plan):
+    """A wrench NaN only within 10 us of t = 0.7005 s (no sample there), its effect a
+    bounded 1e-3 N where it is defined: the gap is unbounded, never passed (a tanh of a
+    domain left bounded it to 1e-3 N and the plan was exported)."""
+    traj = smooth_plan.solution.trajectory
+    expr = "-20 + 1e-3*tanh(sqrt((t - 0.7005)**2 - 1e-10))"
+    problem = _with_wrench(smooth_plan.problem, expr)
+    dense = sample_dense(problem, traj)
+    assert np.isfinite(dense.F).all()  # the grid sees a defined load everywhere
+    t = np.linspace(0.7005 - 2e-5, 0.7005 + 2e-5, 4001)
+    assert np.isnan(_brute_force(problem, traj, t)).any()  # it is not, between samples
+    result = verify(problem, traj, raise_on_violation=False)
+    between = [v for v in result.violations if "between_samples" in v.name]
+    assert between and all(abs(v.time - 0.7005) < 1e-4 for v in between)

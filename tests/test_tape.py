@@ -130,3 +130,32 @@ def test_unknown_operation_is_refused():
     x = ca.SX.sym("x")
     with pytest.raises(TapeError, match="not supported"):
         Tape(ca.Function("f", [x], [ca.erf(x)]))
+
+
+@pytest.mark.parametrize(("text", "lo_t", "hi_t"), [
+    ("tanh(sqrt(t))", -1.0, 1.0),         # a bounded function of an undefined value
+    ("sin(log(t))", -1.0, 1.0),
+    ("1 + atan(asin(t))", 0.5, 1.5),
+    ("cos((t - 1)**0.5)", 0.0, 2.0),
+    ("-20 + 10*tanh(sqrt(cos(2000*pi*t)))", 0.0001, 0.0004),  # between two 1 kHz samples
+])
+def test_a_domain_left_anywhere_leaves_the_enclosure_unbounded(text, lo_t, hi_t):
+    f = expression_function(text, where="test")
+    s = np.linspace(lo_t, hi_t, 1001)[:, None]
+    assert np.isnan(_vm(f, [s])[0]).any()  # the value is undefined in the box
+    tape = Tape(f)
+    (lo,), (hi,) = tape.enclose([np.array([[lo_t]])], [np.array([[hi_t]])])
+    assert (float(lo[0, 0]), float(hi[0, 0])) == (-np.inf, np.inf)
+
+
+@pytest.mark.parametrize(("text", "lo_t", "hi_t", "expect"), [
+    ("max(0, sqrt(t))", -1.0, 1.0, (0.0, np.inf)),  # fmax takes 0 where sqrt is NaN
+    ("0*sqrt(t)", -1.0, 1.0, (0.0, 0.0)),            # CasADi's 0 * x is 0 (simplified)
+    ("tanh(sqrt(t))", 0.0, 1.0, (0.0, np.tanh(1.0))),
+])
+def test_an_operation_defined_over_the_box_keeps_its_bound(text, lo_t, hi_t, expect):
+    f = expression_function(text, where="test")
+    s = np.linspace(lo_t, hi_t, 1001)[:, None]
+    assert not np.isnan(_vm(f, [s])[0]).any()
+    (lo,), (hi,) = Tape(f).enclose([np.array([[lo_t]])], [np.array([[hi_t]])])
+    assert (float(lo[0, 0]), float(hi[0, 0])) == pytest.approx(expect)

@@ -163,7 +163,9 @@ class Tape:
         -------
         tuple of lists of numpy.ndarray
             Per output, the lower and upper ends of its range over each box, (N, m_j);
-            -inf / inf where the tape cannot bound it (a pole, a domain left, NaN).
+            -inf / inf where the tape cannot bound it (a pole, a domain left, NaN); a
+            domain left anywhere in the box leaves every result computed from it unbounded,
+            even through a bounded function (``tanh(sqrt(t))`` over t in [-1, 1]).
         """
         lo_in, n = self._inputs(tuple(lower))
         hi_in, _ = self._inputs(tuple(upper))
@@ -171,25 +173,58 @@ class Tape:
         hi_out = [np.empty((n, m)) for m in self.size_out]
         wl: list[np.ndarray] = [np.empty(0)] * max(self.n_work, 1)
         wh: list[np.ndarray] = [np.empty(0)] * max(self.n_work, 1)
+        # where a value may be undefined (NaN) somewhere in the box: a later operation that
+        # bounds its result (0 * x, tanh, sin) must not hide it
+        wu: list[np.ndarray] = [np.zeros(n, dtype=bool)] * max(self.n_work, 1)
+        undefined = [np.zeros((n, m), dtype=bool) for m in self.size_out]
         with np.errstate(all="ignore"):
             for op, dst, arg in self.code:
                 if op == ca.OP_CONST:
                     wl[dst] = wh[dst] = np.full(n, arg[0])
+                    wu[dst] = np.zeros(n, dtype=bool)
                 elif op == ca.OP_INPUT:
                     wl[dst] = np.broadcast_to(lo_in[arg[0]][:, arg[1]], (n,))
                     wh[dst] = np.broadcast_to(hi_in[arg[0]][:, arg[1]], (n,))
+                    wu[dst] = ~(wl[dst] <= wh[dst])
                 elif op == ca.OP_OUTPUT:
                     lo_out[arg[0]][:, arg[1]] = wl[dst]
                     hi_out[arg[0]][:, arg[1]] = wh[dst]
+                    undefined[arg[0]][:, arg[1]] = wu[dst]
                 elif len(arg) == 1:
-                    wl[dst], wh[dst] = _interval_unary(op, wl[arg[0]], wh[arg[0]])
+                    a_lo, a_hi = wl[arg[0]], wh[arg[0]]
+                    wu[dst] = wu[arg[0]] | _undefined_unary(op, a_lo, a_hi)
+                    wl[dst], wh[dst] = _interval_unary(op, a_lo, a_hi)
                 else:
-                    wl[dst], wh[dst] = _interval_binary(op, wl[arg[0]], wh[arg[0]],
-                                                        wl[arg[1]], wh[arg[1]])
-        for lo, hi in zip(lo_out, hi_out, strict=True):
-            bad = ~(lo <= hi)  # NaN from an undefined operation
+                    a, b = arg[0], arg[1]
+                    wu[dst] = _undefined_binary(op, wl[a], wh[a], wl[b], wh[b], wu[a], wu[b])
+                    wl[dst], wh[dst] = _interval_binary(op, wl[a], wh[a], wl[b], wh[b])
+        for lo, hi, u in zip(lo_out, hi_out, undefined, strict=True):
+            bad = u | ~(lo <= hi)  # NaN from an undefined operation
             lo[bad], hi[bad] = -np.inf, np.inf
         return lo_out, hi_out
+
+
+def _undefined_unary(op: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Where a unary operation leaves its domain somewhere in [lo, hi] (its value NaN)."""
+    if op in (ca.OP_SQRT, ca.OP_LOG):
+        return ~(lo >= 0.0)
+    if op in (ca.OP_ASIN, ca.OP_ACOS):
+        return ~((lo >= -1.0) & (hi <= 1.0))
+    return ~(lo <= hi)
+
+
+def _undefined_binary(op: int, al, ah, bl, bh, ua, ub) -> np.ndarray:
+    """Where a binary operation's value may be NaN over the boxes: an operand's NaN (fmin
+    and fmax take the other operand's value then, as the compiled code and NumPy do), 0 / 0,
+    a negative base to a power that may not be an integer."""
+    if op in (ca.OP_FMIN, ca.OP_FMAX):
+        return ua & ub
+    out = ua | ub
+    if op == ca.OP_DIV:
+        out = out | ((al <= 0) & (ah >= 0) & (bl <= 0) & (bh >= 0))
+    elif op in (ca.OP_POW, ca.OP_CONSTPOW):
+        out = out | (~(al >= 0) & ~((bl == bh) & (np.round(bl) == bl)))
+    return out
 
 
 def _unbounded_where(bad: np.ndarray, lo: np.ndarray, hi: np.ndarray
