@@ -61,7 +61,7 @@ from prs3opt.exceptions import (
 from prs3opt.interrupts import Interrupted, handlers
 from prs3opt.tables import AUTO_CSV_ROWS, FORMAT_CHOICES
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "readable_units"]
 
 #: Relative difference above which ``validate`` fails.
 VALIDATION_TOLERANCE = 1e-6
@@ -225,7 +225,7 @@ def _plan_options(args: argparse.Namespace) -> tuple[object, dict]:
     return ex, opts
 
 
-def _readable(margin: float, bound: float, unit: str) -> tuple[float, float, str]:
+def readable_units(margin: float, bound: float, unit: str) -> tuple[float, float, str]:
     """A margin and its bound in the units a person reads: degrees for angles."""
     scale = {"rad": ("deg", 180.0 / math.pi), "rad/s": ("deg/s", 180.0 / math.pi),
              "m": ("mm", 1e3), "m/s": ("mm/s", 1e3), "m/s^2": ("mm/s^2", 1e3),
@@ -250,7 +250,7 @@ def _print_plan_summary(args: argparse.Namespace, rp, written: dict) -> None:
                     for k, m in rep["margins"].items() if m["margin"] is not None))
     if tight:
         _, key, m = tight[0]
-        margin, bound, unit = _readable(m["margin"], m["bound"], m["unit"])
+        margin, bound, unit = readable_units(m["margin"], m["bound"], m["unit"])
         print(f"tightest limit: {key}, margin {margin:.4g} {unit} to {bound:.4g} {unit}"
               f" at t = {m['time']:.3f} s")
     stop = rep["safe_stop"]

@@ -158,11 +158,11 @@ def test_auto_format_is_csv_for_a_spreadsheet_and_parquet_beyond(
 def test_the_tightest_limit_is_printed_in_the_units_people_read() -> None:
     import math
 
-    from prs3opt.cli import _readable
+    from prs3opt.cli import readable_units
 
-    assert _readable(math.radians(2.0), math.radians(40.0), "rad/s") == pytest.approx(
+    assert readable_units(math.radians(2.0), math.radians(40.0), "rad/s") == pytest.approx(
         (2.0, 40.0, "deg/s"))
-    margin, bound, unit = _readable(0.02649, 60.0, "m/s^3")
+    margin, bound, unit = readable_units(0.02649, 60.0, "m/s^3")
     assert unit == "mm/s^3" and margin == pytest.approx(26.49) and bound == pytest.approx(6e4)
-    assert _readable(0.004, 0.2, "m")[2] == "mm"
-    assert _readable(1.5, 250.0, "N") == (1.5, 250.0, "N")
+    assert readable_units(0.004, 0.2, "m")[2] == "mm"
+    assert readable_units(1.5, 250.0, "N") == (1.5, 250.0, "N")
