@@ -568,6 +568,11 @@ class Profile:
         out[end_of_run] = self.sd_end[np.flatnonzero(end_of_run) - 1] ** 2
         return out
 
+    def time_at(self, sigma: np.ndarray | float) -> np.ndarray:
+        """The plan time, s, where the profile passes reference times ``sigma`` (s),
+        interpolated linearly between the intervals' ends."""
+        return np.interp(sigma, self.sigma, self.t)
+
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """sigma (s), d sigma/dt and d2 sigma/dt2 (1/s) at plan times ``t`` (s), each (n,);
         right-continuous at the intervals' ends."""

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from prs3opt.jerk_stage import JerkRun, jerk_run
 from prs3opt.limits import nominal_bounds
 from prs3opt.ocp import OcpProblem, OcpSolution, solve_ocp
 from prs3opt.ocp.trajectories import PathTrajectory, PiecewiseCubic
@@ -65,6 +66,8 @@ MIN_RUN_INTERVALS = 20
 #: point where the path stands still the rows pass far beyond their bounds between the grid
 #: points otherwise.
 PLAN_INNER = 1
+#: The transcription's name of a run planned on the path grid (:mod:`prs3opt.jerk_stage`).
+JERK_TRANSCRIPTION = "path grid"
 #: The solver status of a plan that is the reachability stage's profile (no NLP).
 PLAN_STATUS = "Solve_Succeeded (TOPP-RA)"
 #: Where a hold's planned length differs from the prescribed one by more than this, s
@@ -280,8 +283,14 @@ def solve_time_optimal(problem: OcpProblem, *, warm_start: OcpSolution | None = 
             continue
         if len(runs) > 1:
             phase(f"run {i + 1} of {len(runs)} of the motion")
-        sub = _run_problem(problem, run, shares[i], clock)
         old = previous[i] if i < len(previous) else None
+        if bound is not None:
+            sol = _jerk_plan(problem, run, bound[1], old)
+            if sol is not None:
+                solutions.append(sol)
+                cubics.append(sol.trajectory.cubic)
+                continue
+        sub = _run_problem(problem, run, shares[i], clock)
         old = old if old is not None and old.key == sub.key and sub.key else None
         guess = None
         if bound is not None and old is None:
@@ -300,6 +309,31 @@ def solve_time_optimal(problem: OcpProblem, *, warm_start: OcpSolution | None = 
     out = _combined(problem, trajectory, record, runs, solutions, cert, stage_time)
     out.stats["bound"] = (key, bound)
     return out
+
+
+def _jerk_plan(problem: OcpProblem, run: Stretch, profile: Profile,
+               previous: OcpSolution | None) -> OcpSolution | None:
+    """A run's jerk-limited plan on the path grid (:func:`prs3opt.jerk_stage.jerk_run`),
+    started at a smoothstep between its stops with the jerk-free profile's durations times
+    :data:`GUESS_STRETCH`, or from ``previous`` (the same run's, an earlier round); None
+    where IPOPT did not converge (the caller plans the run with the OCP)."""
+    t_of = profile.time_at
+
+    def duration(a: float, b: float) -> float:
+        return GUESS_STRETCH * float(t_of(b) - t_of(a))
+
+    warm = previous.stats.get("jerk_run") if previous is not None else None
+    jr = jerk_run(problem, run, duration, warm=warm if isinstance(warm, JerkRun) else None)
+    if not jr.success:
+        return None
+    trajectory = PathTrajectory(jr.cubic, window(problem.reference, run.start, run.end))
+    return OcpSolution(
+        trajectory=trajectory, duration=float(jr.cubic.duration),
+        objective=float(jr.cubic.duration) / (run.end - run.start), status=jr.status,
+        iterations=jr.iterations, solve_time=jr.solve_time, build_time=jr.build_time,
+        warm=warm is not None and warm.key == jr.key, w=jr.w, lam_g=jr.lam_g, lam_x=jr.lam_x,
+        key=jr.key, stats={"transcription": JERK_TRANSCRIPTION, "refinements": 0,
+                           "jerk_run": jr})
 
 
 def _bound_key(problem: OcpProblem) -> str:
