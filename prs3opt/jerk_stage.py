@@ -61,7 +61,7 @@ from prs3opt.ocp.transcriptions.junctions import jumps
 from prs3opt.reachability import Stretch
 
 __all__ = ["JerkRun", "jerk_run", "families", "clear_solvers", "JERK_STEP", "JERK_SCALE",
-           "TOLERANCE", "MAX_ITER", "MU_INIT", "GRADING", "path_grid"]
+           "TOLERANCE", "MAX_ITER", "MU_INIT", "GRADING", "ZONE", "MIN_INTERVALS", "path_grid"]
 
 #: Mean grid step along the path, s of reference time (the grid crowds its points next to
 #: the stops, :func:`path_grid`). Halving it shortens the shipped exercises' runs by 0.08 %
@@ -72,6 +72,12 @@ JERK_STEP = 0.02
 #: reached and the jerk binds (paper_eq24 at 20 ms: 1.5994 s uniform, 1.5837 s graded;
 #: 1.5824 s at 10 ms).
 GRADING = 0.95
+#: Fewest intervals of a run (a short motion's grid would be coarse in time: the Z ramp of
+#: tests/test_nominal_limits.py, 0.6 s of reference, passes its jerk bound by 0.5 % between
+#: the check points at 30 intervals).
+MIN_INTERVALS = 100
+#: The part of a segment (of its uniform parameter) next to a stop where the grid crowds.
+ZONE = 0.1
 #: Scale of sigma's jerk in the NLP's variables, 1/s^2 (its variable is j / JERK_SCALE).
 JERK_SCALE = 1e3
 #: IPOPT's tolerance.
@@ -79,11 +85,19 @@ TOLERANCE = 1e-9
 #: IPOPT's first barrier parameter (cold starts): 0.01 halves the iterations of IPOPT's
 #: default 0.1 on the shipped exercises (docs/performance.md).
 MU_INIT = 0.01
+_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: IPOPT's iteration limit.
 MAX_ITER = 3000
 #: Rows of one interval: its three dynamics rows, then per family the points it is imposed
 #: at (L: the interval's start, M: its time midpoint, R: its end).
 _POINTS = {"force": "LM", "acceleration": "LM", "cap": "M", "jerk": "LMR"}
+#: The check points' fractions of an interval's duration (the path's coefficients there
+#: at the same fraction of its sigma).
+_FRACTIONS = {"L": 0.0, "M": 0.5, "R": 1.0}
+_FRACTION_INDEX = {name: i for i, name in enumerate(_FRACTIONS)}
+_LAST = len(_FRACTIONS) - 1
+#: Parameters of one interval: 25 coefficients at each check point and its length.
+_NP = 25 * len(_FRACTIONS) + 1
 _INSIDE = 1e-9
 _REST = 1e-6
 _H_MIN, _H_MAX = 1e-6, 1e4
@@ -128,7 +142,7 @@ class JerkRun:
     @property
     def success(self) -> bool:
         """IPOPT converged."""
-        return self.status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        return self.status in _SUCCESS
 
 
 def clear_solvers() -> None:
@@ -215,18 +229,20 @@ def _stage(fams: tuple[str, ...]) -> tuple[ca.Function, ca.Function]:
     """One interval's rows g(z, p) and the last grid point's rows, as SX Functions.
 
     z = (V_k, A_k, eta_k, zeta_k, V_{k+1}, A_{k+1}) with h = eta ds and j = zeta
-    JERK_SCALE; p = (coefficients at the interval's start, sigma midpoint and end, 25
+    JERK_SCALE; p = (the path's coefficients at the check points, :data:`_FRACTIONS`, 25
     each, and ds)."""
     z = ca.SX.sym("z", 6)
-    p = ca.SX.sym("p", 76)
+    p = ca.SX.sym("p", _NP)
     v0, a0, eta, zeta, v1, a1 = (z[i] for i in range(6))
-    ds = p[75]
+    ds = p[_NP - 1]
     h, j = eta * ds, zeta * JERK_SCALE
     rows = [(a1 - a0 - j * h), (v1 - v0 - a0 * h - j * h**2 / 2),
             (v0 * h + a0 * h**2 / 2 + j * h**3 / 6) / ds - 1.0]
-    tau = h / 2
-    state = {"L": (p[0:25], v0, a0), "M": (p[25:50], v0 + a0 * tau + j * tau**2 / 2, a0 + j * tau),
-             "R": (p[50:75], v1, a1)}
+    state = {}
+    for i, (name, frac) in enumerate(_FRACTIONS.items()):
+        t = frac * h
+        state[name] = (p[25 * i: 25 * i + 25], v0 + a0 * t + j * t**2 / 2, a0 + j * t)
+    state["L"], state["R"] = (p[0:25], v0, a0), (p[25 * _LAST: 25 * _LAST + 25], v1, a1)
     for f in fams:
         for where in _POINTS[f]:
             k, v, a = state[where]
@@ -273,11 +289,11 @@ def _build(n: int, fams: tuple[str, ...], warm: bool) -> ca.Function:
     rl = end.size1_out(0)
     nx = 4 * n + 2
     x = ca.MX.sym("x", nx)
-    par = ca.MX.sym("p", 76 * n + 25)
+    par = ca.MX.sym("p", _NP * n + 25)
     idx = (4 * np.arange(n)[None, :] + np.arange(6)[:, None]).ravel(order="F")
     zs = ca.reshape(x[idx.tolist()], 6, n)
-    ps = ca.reshape(par[:76 * n], 76, n)
-    zl, pl = x[nx - 2:], par[76 * n:]
+    ps = ca.reshape(par[:_NP * n], _NP, n)
+    zl, pl = x[nx - 2:], par[_NP * n:]
     g = ca.vertcat(ca.vec(stage.map(n)(zs, ps)), end(zl, pl))
     zz, pp = stage.sx_in(0), stage.sx_in(1)
     zle, ple = end.sx_in(0), end.sx_in(1)
@@ -304,7 +320,7 @@ def _build(n: int, fams: tuple[str, ...], warm: bool) -> ca.Function:
                         _nonzeros(hes_end(zl, pl, lam_g[n * r:])))
     hess = _scatter(h_vals, h_rows, h_cols, (nx, nx))
     nlp = {"x": x, "p": par, "f": 0, "g": g}
-    ds_of = par[75:76 * n:76]
+    ds_of = par[_NP - 1:_NP * n:_NP]
     nlp["f"] = ca.dot(x[2:4 * n:4], ds_of)
     opts: dict[str, Any] = {
         "print_time": False,
@@ -344,21 +360,26 @@ def _cuts(problem: OcpProblem, run: Stretch) -> tuple[np.ndarray, np.ndarray, np
     return at, stop, np.concatenate([[True], np.zeros(joints.size, bool), [True]])
 
 
-def _smoothstep(u: np.ndarray) -> np.ndarray:
-    return u**3 * (10 - 15 * u + 6 * u**2)
+def _crowded(u: np.ndarray, first: bool, last: bool) -> np.ndarray:
+    """A map of [0, 1] onto itself, C1, that is a u^3 within :data:`ZONE` of the ends that
+    are stops and linear between."""
+    z = ZONE
+    if first and last:
+        a = 1.0 / (z**2 * (3 - 4 * z))
+        mid = a * z**3 + 3 * a * z**2 * (u - z)
+        return np.where(u < z, a * u**3, np.where(u > 1 - z, 1 - a * (1 - u) ** 3, mid))
+    if first:
+        a = 1.0 / (z**2 * (3 - 2 * z))
+        return np.where(u < z, a * u**3, a * z**3 + 3 * a * z**2 * (u - z))
+    if last:
+        return 1 - _crowded(1 - u, True, False)
+    return u
 
 
 def _graded(u: np.ndarray, first: bool, last: bool) -> np.ndarray:
-    """A map of [0, 1] onto itself that crowds the points of a uniform ``u`` as u^3 at the
-    ends that are stops (the quintic smoothstep, or its half at one end)."""
-    w = GRADING
-    if first and last:
-        return (1 - w) * u + w * _smoothstep(u)
-    if first:
-        return (1 - w) * u + w * 2 * _smoothstep(u / 2)
-    if last:
-        return (1 - w) * u + w * (2 * _smoothstep((1 + u) / 2) - 1)
-    return u
+    """The grid's map of a uniform u in [0, 1]: :data:`GRADING` of :func:`_crowded`, the
+    rest uniform (so that the first step next to a stop is not vanishingly small)."""
+    return (1 - GRADING) * u + GRADING * _crowded(u, first, last)
 
 
 def path_grid(problem: OcpProblem, run: Stretch, step: float,
@@ -371,13 +392,14 @@ def path_grid(problem: OcpProblem, run: Stretch, step: float,
     (:func:`_graded`), so that they crowd where a stop is left or reached (sigma ~ t^3 there: a
     grid uniform in sigma has its longest intervals, in time, exactly where the jerk binds);
     the joints of the pieces inside a segment are grid points too. The run has about
-    ``(run.end - run.start) / step`` intervals, shared by the segments in proportion to
-    their start's durations, at least 4 each."""
+    ``(run.end - run.start) / step`` intervals (at least :data:`MIN_INTERVALS`), shared by
+    the segments in proportion to their start's durations, at least 4 each."""
     at, stop, end = _cuts(problem, run)
     cut = stop | end
     ends = at[cut]
     spans = np.array([float(duration(x, y)) for x, y in zip(ends[:-1], ends[1:], strict=True)])
-    total = max(int(np.ceil((run.end - run.start) / step - 1e-9)), 4 * spans.size)
+    total = max(int(np.ceil((run.end - run.start) / step - 1e-9)), MIN_INTERVALS,
+                4 * spans.size)
     counts = np.maximum(4, np.round(total * spans / spans.sum()).astype(int))
     halt = stop[cut]
     parts = []
@@ -397,19 +419,19 @@ def path_grid(problem: OcpProblem, run: Stretch, step: float,
 
 
 def _coefficients(problem: OcpProblem, sigma: np.ndarray) -> np.ndarray:
-    """The path's coefficients (3, n, 25) at every interval's start, sigma midpoint and end,
+    """The path's coefficients (points, n, 25) at every interval's check points,
     each on the interval's own piece (one vectorised evaluation)."""
     eps = _INSIDE * problem.reference.duration
     ds = np.diff(sigma)
-    k = path_coefficients(problem, np.concatenate([sigma[:-1] + eps, sigma[:-1] + ds / 2,
-                                                   sigma[1:] - eps]))
-    return k.reshape(3, ds.size, k.shape[1])
+    at = [sigma[:-1] + np.clip(f * ds, eps, ds - eps) for f in _FRACTIONS.values()]
+    k = path_coefficients(problem, np.concatenate(at))
+    return k.reshape(len(_FRACTIONS), ds.size, k.shape[1])
 
 
 def _parameters(k: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     """The NLP's parameters: per interval its coefficients (start, midpoint, end) and its
     length; then the last point's coefficients."""
-    stage = np.hstack([k[0], k[1], k[2], np.diff(sigma)[:, None]])
+    stage = np.hstack([*k, np.diff(sigma)[:, None]])
     return np.concatenate([stage.ravel(), k[2, -1]])
 
 
@@ -492,16 +514,48 @@ def jerk_run(problem: OcpProblem, run: Stretch, duration: Callable[[float, float
     solver, build = _solver(n, fams, use_warm)
     start = time.perf_counter()
     lim = _limits(problem)
+    k = _coefficients(problem, sigma)
+    lbg, ubg, lbx, ubx = _bounds_of(lim, fams, k, stop)
+    args: dict[str, Any] = {"p": _parameters(k, sigma), "lbg": lbg, "ubg": ubg,
+                            "lbx": lbx, "ubx": ubx}
+    if use_warm:
+        args.update(x0=warm.w, lam_g0=warm.lam_g, lam_x0=warm.lam_x)
+    else:
+        args["x0"] = _start(sigma, stop, duration)
+    w, lam_g, lam_x, status, iterations = _solve(solver, n, fams, args)
+    return JerkRun(_cubic(w, sigma), status, iterations, build, time.perf_counter() - start,
+                   w, lam_g, lam_x, key)
+
+
+def _solve(solver: ca.Function, n: int, fams: tuple[str, ...], args: dict[str, Any]
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, str, int]:
+    """IPOPT's solution, multipliers, status and iterations (a repetition: the kept ones)."""
+    digest = _digest(n, fams, args)
+    if digest in _RESULTS:  # the same NLP with the same inputs: a repetition of a run
+        return _RESULTS[digest]
+    res = solver(**args)
+    stats = solver.stats()
+    out = (*(np.asarray(res[k]).ravel() for k in ("x", "lam_g", "lam_x")),
+           str(stats["return_status"]), int(stats["iter_count"]))
+    _RESULTS[digest] = out
+    while len(_RESULTS) > _KEEP:
+        _RESULTS.pop(next(iter(_RESULTS)))
+    return out
+
+
+def _bounds_of(lim: dict[str, Any], fams: tuple[str, ...], k: np.ndarray, stop: np.ndarray
+               ) -> tuple[np.ndarray, ...]:
+    """lbg, ubg, lbx, ubx of a run (n intervals): the rows' bounds, the caps on V at the
+    grid points, h within its range and the plan at rest at the stops."""
+    n = k.shape[1]
     lo, hi = _row_bounds(lim, fams)
     lo_end, hi_end = _row_bounds(lim, fams, "L")
-    k = _coefficients(problem, sigma)
     rows = np.tile(hi, (n, 1))
     node_cap = np.full(n + 1, np.inf)
     if "cap" in fams:
-        rows[:, _row_offset(fams, "cap")] = _caps(lim, k[1])
-        node_cap[:-1], node_cap[1:] = _caps(lim, k[0]), np.minimum(node_cap[1:], _caps(lim, k[2]))
-    lbg = np.concatenate([np.tile(lo, n), lo_end])
-    ubg = np.concatenate([rows.ravel(), hi_end])
+        rows[:, _row_offset(fams, "cap")] = _caps(lim, k[_FRACTION_INDEX["M"]])
+        node_cap[:-1] = _caps(lim, k[0])
+        node_cap[1:] = np.minimum(node_cap[1:], _caps(lim, k[_LAST]))
     lbx, ubx = np.zeros((n + 1, 4)), np.zeros((n + 1, 4))
     lbx[:, 1], ubx[:, 1] = -np.inf, np.inf
     ubx[:, 0] = node_cap
@@ -509,31 +563,20 @@ def jerk_run(problem: OcpProblem, run: Stretch, duration: Callable[[float, float
     lbx[:, 3], ubx[:, 3] = -np.inf, np.inf
     ubx[stop, 0] = 0.0
     lbx[stop, 1] = ubx[stop, 1] = 0.0
-    args: dict[str, Any] = {"p": _parameters(k, sigma), "lbg": lbg, "ubg": ubg,
-                            "lbx": lbx.ravel()[:4 * n + 2], "ubx": ubx.ravel()[:4 * n + 2]}
-    if use_warm:
-        args.update(x0=warm.w, lam_g0=warm.lam_g, lam_x0=warm.lam_x)
-    else:
-        args["x0"] = _start(sigma, stop, duration)
-    digest = _digest(n, fams, args)
-    if digest in _RESULTS:  # the same NLP with the same inputs: a repetition of a run
-        w, lam_g, lam_x, status, iterations = _RESULTS[digest]
-    else:
-        res = solver(**args)
-        stats = solver.stats()
-        w, lam_g, lam_x = (np.asarray(res[k]).ravel() for k in ("x", "lam_g", "lam_x"))
-        status, iterations = str(stats["return_status"]), int(stats["iter_count"])
-        _RESULTS[digest] = (w, lam_g, lam_x, status, iterations)
-        while len(_RESULTS) > _KEEP:
-            _RESULTS.pop(next(iter(_RESULTS)))
+    return (np.concatenate([np.tile(lo, n), lo_end]), np.concatenate([rows.ravel(), hi_end]),
+            lbx.ravel()[:4 * n + 2], ubx.ravel()[:4 * n + 2])
+
+
+def _cubic(w: np.ndarray, sigma: np.ndarray) -> PiecewiseCubic:
+    """sigma(t) of the NLP's solution ``w`` on the grid ``sigma``, in the run's own sigma
+    and time."""
+    n = sigma.size - 1
     wide = np.append(w, [0.0, 0.0]).reshape(n + 1, 4)
     h = wide[:n, 2] * np.diff(sigma)
     breaks = np.concatenate([[0.0], np.cumsum(h)])
     nodes = np.column_stack([sigma - sigma[0], wide[:, 0], wide[:, 1]])
-    cubic = PiecewiseCubic(float(breaks[-1]), nodes, (wide[:n, 3] * JERK_SCALE)[:, None],
-                           breaks=breaks)
-    return JerkRun(cubic, status, iterations, build, time.perf_counter() - start, w, lam_g,
-                   lam_x, key)
+    return PiecewiseCubic(float(breaks[-1]), nodes, (wide[:n, 3] * JERK_SCALE)[:, None],
+                          breaks=breaks)
 
 
 def _digest(n: int, fams: tuple[str, ...], args: dict[str, Any]) -> str:

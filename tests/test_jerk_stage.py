@@ -41,13 +41,15 @@ def test_assembled_derivatives_are_casadis_own():
     jac_g, hess = solver.get_function("nlp_jac_g"), solver.get_function("nlp_hess_l")
     rng = np.random.default_rng(3)
     x = rng.normal(size=4 * n + 2)
-    p = rng.normal(size=76 * n + 25)
-    p[75:76 * n:76] = rng.uniform(0.5, 1.5, n)
-    X, P = ca.MX.sym("x", 4 * n + 2), ca.MX.sym("p", 76 * n + 25)
+    npar = jerk_stage._NP
+    p = rng.normal(size=npar * n + 25)
+    p[npar - 1:npar * n:npar] = rng.uniform(0.5, 1.5, n)
+    X, P = ca.MX.sym("x", 4 * n + 2), ca.MX.sym("p", npar * n + 25)
     stage, end = jerk_stage._stage(fams)
     idx = (4 * np.arange(n)[None, :] + np.arange(6)[:, None]).ravel(order="F").tolist()
-    g = ca.vertcat(ca.vec(stage.map(n)(ca.reshape(X[idx], 6, n), ca.reshape(P[:76 * n], 76, n))),
-                   end(X[-2:], P[76 * n:]))
+    g = ca.vertcat(ca.vec(stage.map(n)(ca.reshape(X[idx], 6, n),
+                                       ca.reshape(P[:npar * n], npar, n))),
+                   end(X[-2:], P[npar * n:]))
     lam = ca.MX.sym("lam", g.shape[0])
     ref = ca.Function("ref", [X, P, lam], [g, ca.jacobian(g, X),
                                            ca.triu(ca.hessian(ca.dot(lam, g), X)[0])])
