@@ -96,15 +96,20 @@ _POINTS = {"force": "LM", "acceleration": "LM", "cap": "M", "jerk": "LMR"}
 _FRACTIONS = {"L": 0.0, "M": 0.5, "R": 1.0}
 _FRACTION_INDEX = {name: i for i, name in enumerate(_FRACTIONS)}
 _LAST = len(_FRACTIONS) - 1
-#: Parameters of one interval: 25 coefficients at each check point and its length.
-_NP = 25 * len(_FRACTIONS) + 1
+#: The families whose rows are divided by a scale (their bound), in the parameters' order.
+_SCALED = ("force", "acceleration", "cap", "jerk")
+#: Parameters of one interval: 25 coefficients at each check point, its length and the
+#: families' scales.
+_NP = 25 * len(_FRACTIONS) + 1 + len(_SCALED)
 _INSIDE = 1e-9
 _REST = 1e-6
 _H_MIN, _H_MAX = 1e-6, 1e4
+#: Largest d sigma/dt the stage allows (10^3 times the reference's pace).
+_V_MAX = 1e3
 #: The built solvers, by (intervals, families, warm).
 _SOLVERS: dict[tuple, ca.Function] = {}
-#: The last solves' results, by their inputs' digest (a run repeated in an exercise or a
-#: session is the same NLP with the same inputs).
+#: The last solves' inputs and results, by their inputs' digest (a run repeated in an
+#: exercise or a session is the same NLP with the same inputs, up to round-off).
 _RESULTS: dict[str, tuple] = {}
 _KEEP = 32
 
@@ -180,19 +185,19 @@ def families(problem: OcpProblem) -> tuple[str, ...]:
 
 def _caps(lim: dict[str, Any], k: np.ndarray) -> np.ndarray:
     """The greatest d sigma/dt the slider velocity and platform speed allow at points with
-    coefficients ``k`` (m, 25): min(v_max / max |v|, w_max / |W|) (inf where neither
-    binds)."""
+    coefficients ``k`` (m, 25): min(v_max / max |v|, w_max / |W|), at most :data:`_V_MAX`
+    (where neither binds, or the path stands still)."""
     cap = np.full(k.shape[0], np.inf)
     with np.errstate(divide="ignore"):
         if np.isfinite(lim["velocity"]):
             cap = np.minimum(cap, lim["velocity"] / np.abs(k[:, 12:15]).max(axis=1))
         if np.isfinite(lim["speed"]):
             cap = np.minimum(cap, lim["speed"] / np.sqrt(k[:, 24]))
-    return cap
+    return np.minimum(cap, _V_MAX)
 
 
-def _row_bounds(lim: dict[str, Any], fams: tuple[str, ...], points: str | None = None
-                ) -> tuple[np.ndarray, np.ndarray]:
+def _row_bounds(lim: dict[str, Any], fams: tuple[str, ...], points: str | None = None,
+                scales: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper bounds of one interval's rows (or of the last point's, ``points="L"``
     for the families imposed at points)."""
     lo = [np.zeros(3)] if points is None else [np.zeros(0)]
@@ -209,6 +214,9 @@ def _row_bounds(lim: dict[str, Any], fams: tuple[str, ...], points: str | None =
             else:
                 lo.append(np.full(3, -lim[f]))
                 hi.append(np.full(3, lim[f]))
+            if scales is not None:
+                lo[-1] = lo[-1] / scales[_SCALED.index(f)]
+                hi[-1] = hi[-1] / scales[_SCALED.index(f)]
     return np.concatenate(lo), np.concatenate(hi)
 
 
@@ -234,7 +242,7 @@ def _stage(fams: tuple[str, ...]) -> tuple[ca.Function, ca.Function]:
     z = ca.SX.sym("z", 6)
     p = ca.SX.sym("p", _NP)
     v0, a0, eta, zeta, v1, a1 = (z[i] for i in range(6))
-    ds = p[_NP - 1]
+    ds = p[_NP - 1 - len(_SCALED)]
     h, j = eta * ds, zeta * JERK_SCALE
     rows = [(a1 - a0 - j * h), (v1 - v0 - a0 * h - j * h**2 / 2),
             (v0 * h + a0 * h**2 / 2 + j * h**3 / 6) / ds - 1.0]
@@ -243,13 +251,17 @@ def _stage(fams: tuple[str, ...]) -> tuple[ca.Function, ca.Function]:
         t = frac * h
         state[name] = (p[25 * i: 25 * i + 25], v0 + a0 * t + j * t**2 / 2, a0 + j * t)
     state["L"], state["R"] = (p[0:25], v0, a0), (p[25 * _LAST: 25 * _LAST + 25], v1, a1)
+    scale = dict(zip(_SCALED, (p[_NP - len(_SCALED) + i] for i in range(len(_SCALED))),
+                     strict=True))
     for f in fams:
         for where in _POINTS[f]:
             k, v, a = state[where]
-            rows.append(_family_rows(f, k, v, a, j))
+            rows.append(_family_rows(f, k, v, a, j) / scale[f])
     stage = ca.Function("jerk_stage", [z, p], [ca.vertcat(*rows)])
-    zl, kl = ca.SX.sym("zl", 2), ca.SX.sym("kl", 25)
-    last = [_family_rows(f, kl, zl[0], zl[1], 0) for f in fams if f not in ("jerk", "cap")]
+    zl, kl = ca.SX.sym("zl", 2), ca.SX.sym("kl", 25 + len(_SCALED))
+    sl = dict(zip(_SCALED, (kl[25 + i] for i in range(len(_SCALED))), strict=True))
+    last = [_family_rows(f, kl, zl[0], zl[1], 0) / sl[f] for f in fams
+            if f not in ("jerk", "cap")]
     end = ca.Function("jerk_last", [zl, kl], [ca.vertcat(*last) if last else ca.SX(0, 1)])
     return stage, end
 
@@ -289,7 +301,7 @@ def _build(n: int, fams: tuple[str, ...], warm: bool) -> ca.Function:
     rl = end.size1_out(0)
     nx = 4 * n + 2
     x = ca.MX.sym("x", nx)
-    par = ca.MX.sym("p", _NP * n + 25)
+    par = ca.MX.sym("p", _NP * n + 25 + len(_SCALED))
     idx = (4 * np.arange(n)[None, :] + np.arange(6)[:, None]).ravel(order="F")
     zs = ca.reshape(x[idx.tolist()], 6, n)
     ps = ca.reshape(par[:_NP * n], _NP, n)
@@ -320,7 +332,7 @@ def _build(n: int, fams: tuple[str, ...], warm: bool) -> ca.Function:
                         _nonzeros(hes_end(zl, pl, lam_g[n * r:])))
     hess = _scatter(h_vals, h_rows, h_cols, (nx, nx))
     nlp = {"x": x, "p": par, "f": 0, "g": g}
-    ds_of = par[_NP - 1:_NP * n:_NP]
+    ds_of = par[_NP - 1 - len(_SCALED):_NP * n:_NP]
     nlp["f"] = ca.dot(x[2:4 * n:4], ds_of)
     opts: dict[str, Any] = {
         "print_time": False,
@@ -428,11 +440,20 @@ def _coefficients(problem: OcpProblem, sigma: np.ndarray) -> np.ndarray:
     return k.reshape(len(_FRACTIONS), ds.size, k.shape[1])
 
 
-def _parameters(k: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """The NLP's parameters: per interval its coefficients (start, midpoint, end) and its
-    length; then the last point's coefficients."""
-    stage = np.hstack([*k, np.diff(sigma)[:, None]])
-    return np.concatenate([stage.ravel(), k[2, -1]])
+def _scales(lim: dict[str, Any]) -> np.ndarray:
+    """Each scaled family's scale (:data:`_SCALED`): its largest finite bound, in its
+    units (the rows divided by it are of order one at the bound), 1 where it has none."""
+    force = np.abs(np.concatenate([lim["force_lo"], lim["force_hi"]]))
+    out = [force[np.isfinite(force)].max(initial=0.0), lim["acceleration"], 1.0, lim["jerk"]]
+    return np.array([x if np.isfinite(x) and x > 0 else 1.0 for x in out])
+
+
+def _parameters(k: np.ndarray, sigma: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """The NLP's parameters: per interval its coefficients at the check points, its length
+    and the scales; then the last point's coefficients and the scales."""
+    n = sigma.size - 1
+    stage = np.hstack([*k, np.diff(sigma)[:, None], np.tile(scales, (n, 1))])
+    return np.concatenate([stage.ravel(), k[_LAST, -1], scales])
 
 
 def _row_offset(fams: tuple[str, ...], family: str) -> int:
@@ -515,8 +536,9 @@ def jerk_run(problem: OcpProblem, run: Stretch, duration: Callable[[float, float
     start = time.perf_counter()
     lim = _limits(problem)
     k = _coefficients(problem, sigma)
-    lbg, ubg, lbx, ubx = _bounds_of(lim, fams, k, stop)
-    args: dict[str, Any] = {"p": _parameters(k, sigma), "lbg": lbg, "ubg": ubg,
+    scales = _scales(lim)
+    lbg, ubg, lbx, ubx = _bounds_of(lim, fams, k, stop, scales)
+    args: dict[str, Any] = {"p": _parameters(k, sigma, scales), "lbg": lbg, "ubg": ubg,
                             "lbx": lbx, "ubx": ubx}
     if use_warm:
         args.update(x0=warm.w, lam_g0=warm.lam_g, lam_x0=warm.lam_x)
@@ -529,27 +551,43 @@ def jerk_run(problem: OcpProblem, run: Stretch, duration: Callable[[float, float
 
 def _solve(solver: ca.Function, n: int, fams: tuple[str, ...], args: dict[str, Any]
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, str, int]:
-    """IPOPT's solution, multipliers, status and iterations (a repetition: the kept ones)."""
+    """IPOPT's solution, multipliers, status and iterations. The same NLP with the same
+    inputs (a repetition of a run) gives the kept result; one whose parameters and bounds
+    differ from a kept one's by round-off only (a repetition at other reference times) is
+    solved from the kept solution."""
     digest = _digest(n, fams, args)
-    if digest in _RESULTS:  # the same NLP with the same inputs: a repetition of a run
-        return _RESULTS[digest]
+    if digest in _RESULTS:
+        return _RESULTS[digest][1]
+    inputs = {k: np.asarray(args[k], dtype=float) for k in ("p", "lbg", "ubg", "lbx", "ubx")}
+    twin = next((out for kept, out in _RESULTS.values() if _alike(kept, inputs)), None)
+    if twin is not None:
+        solver = _solver(n, fams, True)[0]
+        args = {**args, "x0": twin[0], "lam_g0": twin[1], "lam_x0": twin[2]}
     res = solver(**args)
     stats = solver.stats()
     out = (*(np.asarray(res[k]).ravel() for k in ("x", "lam_g", "lam_x")),
            str(stats["return_status"]), int(stats["iter_count"]))
-    _RESULTS[digest] = out
+    _RESULTS[digest] = (inputs, out)
     while len(_RESULTS) > _KEEP:
         _RESULTS.pop(next(iter(_RESULTS)))
     return out
 
 
-def _bounds_of(lim: dict[str, Any], fams: tuple[str, ...], k: np.ndarray, stop: np.ndarray
-               ) -> tuple[np.ndarray, ...]:
+def _alike(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> bool:
+    """Two solves' inputs are equal up to round-off (relative 1e-9)."""
+    return all(a[k].shape == b[k].shape and np.array_equal(np.isfinite(a[k]), np.isfinite(b[k]))
+               and np.allclose(np.nan_to_num(a[k], posinf=0.0, neginf=0.0),
+                               np.nan_to_num(b[k], posinf=0.0, neginf=0.0),
+                               rtol=1e-9, atol=1e-12) for k in a)
+
+
+def _bounds_of(lim: dict[str, Any], fams: tuple[str, ...], k: np.ndarray, stop: np.ndarray,
+               scales: np.ndarray) -> tuple[np.ndarray, ...]:
     """lbg, ubg, lbx, ubx of a run (n intervals): the rows' bounds, the caps on V at the
     grid points, h within its range and the plan at rest at the stops."""
     n = k.shape[1]
-    lo, hi = _row_bounds(lim, fams)
-    lo_end, hi_end = _row_bounds(lim, fams, "L")
+    lo, hi = _row_bounds(lim, fams, scales=scales)
+    lo_end, hi_end = _row_bounds(lim, fams, "L", scales=scales)
     rows = np.tile(hi, (n, 1))
     node_cap = np.full(n + 1, np.inf)
     if "cap" in fams:

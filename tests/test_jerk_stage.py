@@ -42,9 +42,11 @@ def test_assembled_derivatives_are_casadis_own():
     rng = np.random.default_rng(3)
     x = rng.normal(size=4 * n + 2)
     npar = jerk_stage._NP
-    p = rng.normal(size=npar * n + 25)
-    p[npar - 1:npar * n:npar] = rng.uniform(0.5, 1.5, n)
-    X, P = ca.MX.sym("x", 4 * n + 2), ca.MX.sym("p", npar * n + 25)
+    nend = 25 + len(jerk_stage._SCALED)
+    p = rng.normal(size=npar * n + nend)
+    p = np.where(np.arange(p.size) % npar >= npar - 1 - len(jerk_stage._SCALED),
+                 rng.uniform(0.5, 1.5, p.size), p)  # lengths and scales positive
+    X, P = ca.MX.sym("x", 4 * n + 2), ca.MX.sym("p", npar * n + nend)
     stage, end = jerk_stage._stage(fams)
     idx = (4 * np.arange(n)[None, :] + np.arange(6)[:, None]).ravel(order="F").tolist()
     g = ca.vertcat(ca.vec(stage.map(n)(ca.reshape(X[idx], 6, n),
