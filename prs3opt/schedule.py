@@ -284,7 +284,7 @@ def solve_time_optimal(problem: OcpProblem, *, warm_start: OcpSolution | None = 
         if len(runs) > 1:
             phase(f"run {i + 1} of {len(runs)} of the motion")
         old = previous[i] if i < len(previous) else None
-        if bound is not None:
+        if bound is not None and problem.limits.slider_jerk is not None:
             sol = _jerk_plan(problem, run, bound[1], old)
             if sol is not None:
                 solutions.append(sol)

@@ -64,9 +64,12 @@ def test_holds_and_rests_keep_their_lengths(tmp_path) -> None:
         inside = (d.t >= s["t_start"] - 1e-12) & (d.t <= s["t_end"] + 1e-12)
         pose = plan.problem.reference.evaluate(np.array([s["start"]]))[0][0]
         assert np.abs(d.q[inside] - pose).max() <= 1e-12
-        # on the samples alone: the pose stands still at least the prescribed length
+        # on the samples alone: the pose stands still at least the prescribed length, less
+        # the sampling (the first and the last sample inside the hold are each up to one
+        # period from its ends: a run may arrive and leave at speed where the path itself
+        # stands still, so the samples outside need not be still)
         longest = max(_still_spans(d.t, d.q, pose))
-        assert longest >= s["end"] - s["start"] - 1.01 / plan.rate
+        assert longest >= s["end"] - s["start"] - 2.01 / plan.rate
     moving = sum(s["t_end"] - s["t_start"] for s in rep["schedule"] if s["kind"] == "motion")
     assert plan.duration == pytest.approx(0.3 + 2.0 + 0.4 + moving, abs=1e-12)
     assert moving < 0.6  # the two 1 s ramps are hurried
