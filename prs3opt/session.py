@@ -613,11 +613,11 @@ def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
                     plan = plan_exercise(rex, robot=robot)
                 except InfeasiblePlan as exc:
                     raise item_infeasible(session, k, scales, s, exc, _speed_check(
-                        session, k, patient, rex, s, pose0, robot), n) from None
+                        session, k, patient, rex, s, pose0, robot), n) from exc
                 except VerificationError as exc:
                     raise VerificationError(
                         f"{session.source}: items[{k}] ({session.items[k].label()}): {exc}",
-                        violations=exc.violations) from None
+                        violations=exc.violations) from exc
                 planned[(k, s)] = plan
     t_plan = time.perf_counter() - t0
     if pose0 is None:  # cannot happen: a session has at least one item (validated)

@@ -248,6 +248,26 @@ def test_session_names_item_repetitions_and_degrees_for_a_left_foot(tmp_path) ->
                                        file="s.yaml"), progress=False)
 
 
+def test_a_session_item_error_keeps_its_cause_and_the_cli_one_line(tmp_path, capsys) -> None:
+    import yaml
+
+    from prs3opt.cli import main
+
+    cfg = session_from_dict(_session(tmp_path, 4.0, 2.0), file="s.yaml")
+    with pytest.raises(InfeasiblePlan) as err:
+        plan_session(cfg, progress=False)
+    cause = err.value.__cause__
+    # the repetition's own diagnosis, before the session's words were added
+    assert isinstance(cause, InfeasiblePlan) and cause.limit == "spherical_cone"
+    assert not str(cause).startswith("s.yaml") and str(err.value).startswith("s.yaml")
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(_session(tmp_path, 4.0, 2.0)))
+    assert main(["session", str(path), "--out", str(tmp_path / "out")]) == 3
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "spherical_cone" in lines[0] and "Traceback" not in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
 # ---------------------------------------------------------------------- IPOPT
 def test_an_ipopt_failure_names_the_active_limits(robot) -> None:
     # 2 % above the speed requirement on a coarse grid: the diagnosis passes, IPOPT does not
