@@ -70,6 +70,18 @@ def test_excitation_is_planned_verified_and_written(robot, tmp_path):
     assert plan_head == ",".join(CSV_COLUMNS)
     sp_head = (tmp_path / "exc" / "setpoints.csv").read_text().splitlines()[0].split(",")
     assert sp_head[: len(SETPOINT_HEADER)] == list(SETPOINT_HEADER)
+    # both tables as every command writes them: at most 10 significant digits, read back
+    # to within 5e-10 of the setpoints themselves
+    header, table = rp.setpoints.to_table()
+    for name in ("plan.csv", "setpoints.csv"):
+        rows = (tmp_path / "exc" / name).read_text().splitlines()[1:]
+        digits = max(len(x.lstrip("-").split("e")[0].replace(".", "").lstrip("0"))
+                     for row in rows[::97] for x in row.split(",")[1:])
+        assert digits == 10, name
+    back = np.loadtxt(tmp_path / "exc" / "setpoints.csv", delimiter=",", skiprows=1)
+    assert back.shape == table.shape
+    np.testing.assert_allclose(back, table, rtol=5.1e-10, atol=1e-300)
+    assert not np.array_equal(back[:, 1:], table[:, 1:])  # rounded, not 17 digits
     rep = json.loads((tmp_path / "exc" / "report.json").read_text())
     assert rep["excitation"]["condition_number"] == pytest.approx(exc.condition)
     assert rep["excitation"]["repetitions"] == 2

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import Any
 
-import numpy as np
 import yaml
 
 from prs3opt.config import RobotConfig
@@ -18,6 +18,7 @@ from prs3opt.exceptions import Prs3Error
 from prs3opt.identification.excitation import Excitation
 from prs3opt.identification.workflow import Identification
 from prs3opt.io import json_text, write_folder
+from prs3opt.outputs import plan_tables
 
 __all__ = ["robot_yaml", "identification_files", "excitation_files", "write_files"]
 
@@ -64,25 +65,33 @@ def identification_files(ident: Identification, *, figures: bool = True
     return files
 
 
-def _csv_text(header: list[str], table: np.ndarray) -> str:
-    """CSV text as :func:`prs3opt.io.write_csv` writes it (17 significant digits)."""
-    buf = io.StringIO()
-    np.savetxt(buf, np.asarray(table, dtype=float) + 0.0, delimiter=",",
-               header=",".join(header), comments="", fmt="%.17g")
-    return buf.getvalue()
+def _tables(rp: Any) -> dict[str, bytes]:
+    """plan.csv and setpoints.csv as every command writes them
+    (:func:`prs3opt.outputs.plan_tables`: :data:`prs3opt.tables.DIGITS` significant digits,
+    the limited columns checked again as rounded)."""
+    out = {}
+    for name, write in plan_tables(rp.plan.dense, rp.setpoints, rp.plan.problem, "csv").items():
+        buf = io.BytesIO()
+        write(buf)
+        out[name] = buf.getvalue()
+    return out
 
 
 def excitation_files(exc: Excitation, *, figures: bool = True) -> dict[str, str | bytes]:
-    """plan.csv, setpoints.csv, report.json and the figures of an excitation, in memory."""
-    rp = exc.plan
-    header, table = rp.setpoints.to_table()
-    files: dict[str, str | bytes] = {"plan.csv": rp.plan.csv_text(),
-                                     "setpoints.csv": _csv_text(list(header), table)}
+    """plan.csv, setpoints.csv, report.json and the figures of an excitation, in memory.
+
+    Raises
+    ------
+    VerificationError
+        A value of the tables rounded to :data:`prs3opt.tables.DIGITS` digits would pass a
+        limit (nothing is written).
+    """
+    files: dict[str, str | bytes] = dict(_tables(exc.plan))
     if figures:
         from prs3opt.identification import plots
         from prs3opt.plan_plots import plan_figures
 
-        for name, fig in plan_figures(rp.plan).items():
+        for name, fig in plan_figures(exc.plan.plan).items():
             files[f"{name}.png"] = _png(fig)
         files["excitation.png"] = _png(plots.plot_excitation(exc))
     files["report.json"] = json_text(exc.report())
