@@ -272,8 +272,30 @@ def verification_error(violations: list[Margin], rate: float = 1000.0,
     """The error of a failed dense check: one line naming every violated limit with its
     value, bound, time, slider and excess; ``violations`` holds their records
     (:meth:`Margin.violation <prs3opt.limits.Margin.violation>`)."""
+    undefined = [m for m in violations if not np.isfinite(m.value)]
+    texts = [_undefined(undefined)] if undefined else []
+    texts += [m.describe() for m in violations if np.isfinite(m.value)]
     return VerificationError(
-        f"{what} fails the dense check at {rate:g} Hz and is not exported: "
-        + "; ".join(m.describe() for m in violations),
+        f"{what} fails the dense check at {rate:g} Hz and is not exported: " + "; ".join(texts),
         violations=[m.violation() for m in violations],
     )
+
+
+def _undefined(margins: list[Margin]) -> str:
+    """One phrase for the limits whose quantity has no value (NaN) at their worst sample:
+    what is undefined, the first time, the limits and sliders (a NaN force comes from the
+    patient's wrench: the motion itself is checked finite)."""
+    first = min(margins, key=lambda m: m.time)
+    names = list(dict.fromkeys(
+        m.name.split("_between_samples")[0].rstrip("_0123456789") for m in margins))
+    sliders = sorted({m.slider or int(m.name[-1]) for m in margins
+                      if m.slider or m.name[-2:-1] == "_" and m.name[-1] in "123"})
+    forces = all(n.startswith(("force_", "drive_thrust")) for n in names)
+    what = "the forces are" if forces else \
+        f"{', '.join(names)} {'is' if len(names) == 1 else 'are'}"
+    on = f" on slider{'s' if len(sliders) > 1 else ''} {', '.join(map(str, sliders))}" \
+        if sliders else ""
+    cause = ": the patient's wrench has no value there; give a load defined over the whole" \
+        " motion" if forces else ""
+    return (f"{what} undefined (NaN) at t = {first.time:.6g} s{on} ({', '.join(names)}"
+            f" cannot be checked){cause}")

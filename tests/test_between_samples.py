@@ -220,3 +220,35 @@ def test_a_wrench_undefined_between_the_samples_is_refused(smooth_plan):
     result = verify(problem, traj, raise_on_violation=False)
     between = [v for v in result.violations if "between_samples" in v.name]
     assert between and all(abs(v.time - 0.7005) < 1e-4 for v in between)
+
+
+def test_a_wrench_undefined_at_a_plan_sample_reads_undefined(tmp_path, smooth_plan, capsys):
+    """A wrench NaN within 1 us of one of the plan's samples, none of the 1 kHz samples the
+    exercise's wrench is checked finite at before planning: the dense check refuses it in
+    one line that says the forces are undefined there (not "nan N ... by inf N"), exit 3."""
+    from prs3opt.cli import main
+    from prs3opt.exercise import load_exercise
+    from prs3opt.verify import verification_error
+
+    ex = load_exercise(str(_files(tmp_path, SMOOTH)))
+    span = ex.duration() * ex.ocp.max_stretch
+    check = np.linspace(0.0, span, int(np.ceil(span * 1000.0)) + 1)
+    t = smooth_plan.dense.t
+    gap = np.abs(t[:, None] - check[None, :]).min(axis=1)
+    k = int(np.argmax(gap[100:-100] > 3e-6)) + 100
+    assert gap[k] > 3e-6
+    tk = float(t[k])
+    exercise = _files(tmp_path, f"{SMOOTH} + 1e-12*tanh(sqrt((t - {tk!r})**2 - 1e-12))")
+    out = tmp_path / "out"
+    assert main(["plan", str(exercise), "--out", str(out), "--no-progress"]) == 3
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
+    assert f"the forces are undefined (NaN) at t = {tk:.6g} s on sliders 1, 2, 3" in lines[0]
+    assert "nan" not in lines[0] and "inf" not in lines[0] and "give a load defined" in lines[0]
+    assert not out.exists()
+    # a finite violation beside it keeps its own words
+    err = verification_error([margin_of("force_max_1", [np.nan, 1.0], 250.0, [0.5, 0.6]),
+                              margin_of("force_max_2", [260.0, 1.0], 250.0, [0.5, 0.6])])
+    assert "the forces are undefined (NaN) at t = 0.5 s on slider 1 (force_max" in str(err)
+    assert "force_max_2 at t = 0.5 s: 260 N against 250 N, beyond it by 10 N" in str(err)
+    assert [v["limit"] for v in err.violations] == ["force_max_1", "force_max_2"]
