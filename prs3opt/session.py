@@ -478,21 +478,41 @@ def _item_exercise(session: SessionConfig, k: int, item: SessionItem, patient: P
     return ex, reps, between
 
 
-def _speed_check(session: SessionConfig, k: int, patient: PatientConfig,
-                 ex: PlanningExercise, scale: float, pose0: np.ndarray, robot: Robot
-                 ) -> Callable[[float], bool]:
-    """Whether item ``k``'s movement at a peak speed (rad/s) passes the speed check of the
-    pre-solve diagnosis (its repetition at ``scale``, as planned in ``ex``)."""
+def _repetition(session: SessionConfig, ex: PlanningExercise, scale: float,
+                pose0: np.ndarray, intervals: int | None) -> tuple[PlanningExercise, int]:
+    """One repetition of an item's exercise at an amplitude ``scale`` about ``pose0``, with
+    its OCP intervals (:func:`_intervals`, from its own duration), as it is planned."""
+    rex = ex.model_copy(update={"reference": scale_reference(ex.reference, scale, tuple(pose0)),
+                                "name": f"{ex.name} ({100 * scale:.0f} %)"})
+    n = _intervals(session, rex.build_reference().duration, intervals)
+    return rex.model_copy(update={"ocp": ex.ocp.model_copy(update={"intervals": n})}), n
 
-    def fits(speed: float) -> bool:
+
+def _speed_check(session: SessionConfig, k: int, patient: PatientConfig,
+                 ex: PlanningExercise, scale: float, pose0: np.ndarray, robot: Robot,
+                 intervals: int | None) -> tuple[Callable[[float], bool], ...]:
+    """Whether item ``k``'s movement at a peak speed (rad/s) passes the speed check of the
+    pre-solve diagnosis, and whether it plans (its repetition at ``scale``, planned and
+    verified as the session plans it, ``ex`` the item's exercise at 100 %)."""
+
+    def at(speed: float) -> PlanningExercise:
         item = session.items[k].model_copy(update={"speed": speed})
         spec = movement_reference(item, patient.side, anatomical=patient.ankle.axes is not None)
-        rex = ex.model_copy(update={"reference": scale_reference(spec, scale, tuple(pose0))})
-        problem = build_problem(rex, robot=robot)[0]
-        return not any(r.limit in ("platform_speed", "slider_velocity")
-                       for r in diagnose(problem, session.rate))
+        return _repetition(session, ex.model_copy(update={"reference": spec}), scale, pose0,
+                           intervals)[0]
 
-    return fits
+    def fits(speed: float) -> bool:
+        found = diagnose(build_problem(at(speed), robot=robot)[0], session.rate)
+        return not any(r.limit in ("platform_speed", "slider_velocity") for r in found)
+
+    def plans(speed: float) -> bool:
+        try:
+            plan_exercise(at(speed), robot=robot)
+        except (InfeasiblePlan, VerificationError):
+            return False
+        return True
+
+    return fits, plans
 
 
 def _check_budget(session: SessionConfig, items: list[tuple[PlanningExercise, int, float]],
@@ -601,19 +621,13 @@ def _plan_session(source: str | Path | SessionConfig, *, intervals: int | None,
                         f" joins its items at rest at one pose, {np.round(pose0, 6).tolist()}"
                         f" (where the first item starts): make every item start and end there")
             for s in dict.fromkeys(scales):
-                spec = scale_reference(ex.reference, s, tuple(pose0))
-                rex = ex.model_copy(update={
-                    "reference": spec, "name": f"{ex.name} ({100 * s:.0f} %)"})
-                dur = rex.build_reference().duration
-                n = _intervals(session, dur, intervals)
-                rex = rex.model_copy(update={"ocp": ex.ocp.model_copy(
-                    update={"intervals": n})})
+                rex, n = _repetition(session, ex, s, pose0, intervals)
                 bar.begin(f"item {k + 1} ({session.items[k].label()}) at {100 * s:.0f} %")
                 try:
                     plan = plan_exercise(rex, robot=robot)
                 except InfeasiblePlan as exc:
-                    raise item_infeasible(session, k, scales, s, exc, _speed_check(
-                        session, k, patient, rex, s, pose0, robot), n) from exc
+                    raise item_infeasible(session, k, scales, s, exc, *_speed_check(
+                        session, k, patient, ex, s, pose0, robot, intervals), n) from exc
                 except VerificationError as exc:
                     raise VerificationError(
                         f"{session.source}: items[{k}] ({session.items[k].label()}): {exc}",

@@ -12,14 +12,23 @@ import math
 from collections.abc import Callable
 
 from prs3opt.exceptions import InfeasiblePlan
-from prs3opt.ocp.feasibility import SPEED_GRID_MARGIN, SUGGESTION_MARGIN, phrase
+from prs3opt.ocp.feasibility import SUGGESTION_MARGIN, grid_allowance, phrase
 from prs3opt.session_config import SessionConfig
 
-__all__ = ["item_infeasible"]
+__all__ = ["item_infeasible", "largest_planned", "SPEED_RESOLUTION", "SPEED_STEP"]
+
+#: The relative resolution of the planned speed suggestion: the speed suggested planned and
+#: one this much faster did not (well inside the 2 % the tests hold a suggestion to).
+SPEED_RESOLUTION = 0.005
+#: The relative step of the search from the first guess to a bracket, up or down.
+SPEED_STEP = 0.015
+#: Most plans the search tries on its way down before it gives up (no speed suggested).
+_DOWN_STEPS = 8
 
 
 def item_infeasible(session: SessionConfig, k: int, scales: list[float], scale: float,
                     exc: InfeasiblePlan, speed_fits: Callable[[float], bool] | None = None,
+                    speed_plans: Callable[[float], bool] | None = None,
                     intervals: int = 30) -> InfeasiblePlan:
     """An item's diagnosis in the session's words: the item, its repetitions at this
     amplitude, and an amplitude suggestion as the movement's end ranges in degrees
@@ -42,6 +51,11 @@ def item_infeasible(session: SessionConfig, k: int, scales: list[float], scale: 
         diagnosis' speed check; with it a movement too fast for the speed limits within
         ``max_stretch`` gets the item's speed that fits (the largest, by bisection, less the
         speed check's grid allowance), ``items[0].speed <= 12.34 deg/s``, as an alternative.
+    speed_plans : callable, optional
+        ``speed_plans(v)``: whether the repetition at peak speed ``v`` plans (on the OCP's
+        own grid, verified); with it the speed suggested is one that planned, the largest
+        found to :data:`SPEED_RESOLUTION` (:func:`largest_planned`), starting from the
+        speed check's value less its grid allowance.
     intervals : int
         The repetition's OCP intervals (the speed check's grid allowance).
     """
@@ -66,8 +80,10 @@ def item_infeasible(session: SessionConfig, k: int, scales: list[float], scale: 
         limit = session.speed_limit or float(item.speed)
         v = _largest(speed_fits, float(item.speed), 0.5 * min(limit, float(item.speed)))
         if v is not None:
-            grid = SPEED_GRID_MARGIN / max(int(intervals), 1)
-            alternatives.append(phrase(f"items[{k}].speed", "<=", v * (1 - grid), "rad/s"))
+            guess = v / (1 + grid_allowance(intervals))
+            v = guess if speed_plans is None else largest_planned(speed_plans, guess, v)
+        if v is not None:
+            alternatives.append(phrase(f"items[{k}].speed", "<=", v, "rad/s"))
     text = str(exc)
     if "; to plan: " in text:
         text = text.rsplit("; to plan: ", 1)[0] + f"; to plan: {', '.join(suggestions)}"
@@ -92,3 +108,43 @@ def _largest(fits: Callable[[float], bool], top: float, bottom: float,
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if fits(math.exp(mid)) else (lo, mid)
     return math.exp(lo)
+
+
+def largest_planned(plans: Callable[[float], bool], guess: float, top: float
+                    ) -> float | None:
+    """The largest speed that plans, found from ``guess`` (below ``top``, the continuous
+    speed check's largest: no faster speed passes it): steps of :data:`SPEED_STEP` up or
+    down to a bracket [planned, failed], then bisection (log scale) to
+    :data:`SPEED_RESOLUTION`; None when no speed down to ``guess`` (1 - SPEED_STEP)^8 plans.
+
+    Every value returned has planned (``plans(v)`` was true): a suggestion right by
+    construction, on the OCP's own grid (the continuous requirement needs about 20 % more
+    at 20 intervals, 2.6 % at 100: :func:`prs3opt.ocp.feasibility.grid_allowance`).
+    """
+    lo: float | None = None
+    hi: float = top
+    if plans(guess):
+        lo = guess
+        while lo * (1 + SPEED_STEP) < top:
+            x = lo * (1 + SPEED_STEP)
+            if not plans(x):
+                hi = x
+                break
+            lo = x
+        else:
+            if plans(top):
+                return top
+    else:
+        hi = guess
+        for _ in range(_DOWN_STEPS):
+            x = hi / (1 + SPEED_STEP)
+            if plans(x):
+                lo = x
+                break
+            hi = x
+        if lo is None:
+            return None
+    while hi / lo > 1 + SPEED_RESOLUTION:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if plans(mid) else (lo, mid)
+    return lo

@@ -126,6 +126,22 @@ def test_speed_suggestion_plans_and_two_percent_less_does_not(robot) -> None:
             "platform_speed")
 
 
+@pytest.mark.parametrize("intervals", [20, 30])
+def test_speed_suggestion_plans_on_a_coarse_grid(robot, intervals) -> None:
+    # the continuous requirement is a lower bound (2 % below it fails the diagnosis); the
+    # NLP's spline of 20 or 30 intervals needs 21 % or 11 % more, and the suggestion's grid
+    # allowance covers it (so the suggestion plans, a little above what is needed)
+    ref = ramp_hold_ramp(0.0, 0.3)
+    err = refused(exercise(ref, intervals=intervals, speed_limit=0.09), robot,
+                  "platform_speed")
+    name, op, value = parse(err.suggestions[0])
+    assert (name, op) == ("speed_limit", ">=")
+    assert {20: 1.2, 30: 1.1}[intervals] < value / err.required < 1.35
+    plan_exercise(exercise(ref, intervals=intervals, speed_limit=value), robot=robot)
+    refused(exercise(ref, intervals=intervals, speed_limit=0.98 * err.required), robot,
+            "platform_speed")
+
+
 def test_speed_beyond_the_robot_asks_for_a_longer_exercise(tmp_path) -> None:
     # the robot file's platform speed cannot be raised: lengthen the exercise (max_stretch)
     slow = load_robot(_robot_file(tmp_path, "platform_speed: 3.0 ", "platform_speed: 0.09"))
@@ -307,13 +323,27 @@ def test_session_exercise_item_gets_an_amplitude_in_percent(tmp_path) -> None:
         plan_session(session_from_dict(session(1.02 * value), file="s.yaml"), progress=False)
 
 
-@pytest.mark.slow  # about 25 s: three session plans, one of them stretched to the limit
-def test_session_movement_too_fast_gets_the_speed_that_fits(tmp_path) -> None:
+#: Session movements too fast for the session's speed limit (deg, deg/s), at 40 deg/s.
+FAST = {"inversion_eversion": ({"inversion_deg": 8, "eversion_deg": 8}, 3),
+        "dorsiflexion_plantarflexion": ({"dorsiflexion_deg": 8, "plantarflexion_deg": 12}, 5)}
+
+
+@pytest.mark.slow  # 15 to 40 s each: the error's search plans 5 to 8 times, then two plans
+@pytest.mark.parametrize("movement, intervals", [
+    ("inversion_eversion", 20), ("inversion_eversion", 30),
+    ("dorsiflexion_plantarflexion", 20), ("dorsiflexion_plantarflexion", 30),
+    ("dorsiflexion_plantarflexion", 100)])
+def test_session_movement_too_fast_gets_the_speed_that_plans(movement, intervals) -> None:
+    # the continuous speed check's largest speed is 12 % to 21 % too fast for the OCP's grid
+    # at 30 and 20 intervals: the speed suggested is one that planned on the grid, and 2 %
+    # faster does not plan
+    ranges, limit = FAST[movement]
+
     def session(speed: float) -> dict:
         return {"name": "fast", "patient": "default", "rest_start_s": 0.5, "rest_end_s": 0.5,
-                "speed_limit_deg_s": 5, "intervals": 100,
-                "items": [{"movement": "dorsiflexion_plantarflexion", "dorsiflexion_deg": 8,
-                           "plantarflexion_deg": 12, "speed_deg_s": speed, "hold_s": 0.2}]}
+                "speed_limit_deg_s": limit, "intervals": intervals,
+                "items": [{"movement": movement, **ranges, "speed_deg_s": speed,
+                           "hold_s": 0.2}]}
 
     with pytest.raises(InfeasiblePlan) as err:
         plan_session(session_from_dict(session(40.0), file="s.yaml"), progress=False)
@@ -322,7 +352,7 @@ def test_session_movement_too_fast_gets_the_speed_that_fits(tmp_path) -> None:
     found = [a for a in err.value.details["alternatives"] if a.startswith("items[0].speed")]
     assert found and f"(or: {found[0]})" in str(err.value)
     name, op, value = parse(found[0])
-    assert op == "<=" and math.radians(5) < value < math.radians(40)
+    assert op == "<=" and math.radians(limit) < value < math.radians(40)
     fast = math.degrees(value)
     plan_session(session_from_dict(session(fast), file="s.yaml"), progress=False)
     with pytest.raises(InfeasiblePlan, match="platform_speed"):

@@ -50,17 +50,41 @@ if TYPE_CHECKING:
     from prs3opt.ocp.problem import OcpProblem
 
 __all__ = ["check_feasibility", "diagnose", "infeasible", "Requirement", "phrase",
-           "pose_words", "SUGGESTION_MARGIN", "SPEED_GRID_MARGIN", "DIGITS"]
+           "pose_words", "grid_allowance", "SUGGESTION_MARGIN", "SPEED_GRID_LINEAR",
+           "SPEED_GRID_QUADRATIC", "DIGITS"]
 
 #: A suggestion's margin beyond the requirement, relative to it (to the limit's scale for a
 #: requirement of 0); the value is then rounded in the safe direction to :data:`DIGITS`.
 SUGGESTION_MARGIN = 1e-3
 
-#: The speed check's allowance for the NLP's grid, relative, divided by ``ocp.intervals``: a
-#: spline of N intervals needs about 1/N more than the continuous requirement (the smallest
-#: platform speed that planned a ramp-hold-ramp measured 8 %, 2 % and 1 % above it at N =
-#: 30, 100, 200), so a speed or ``max_stretch`` suggestion adds 3/N.
-SPEED_GRID_MARGIN = 3.0
+#: The speed check's allowance for the NLP's grid, :func:`grid_allowance` =
+#: ``SPEED_GRID_LINEAR / N + SPEED_GRID_QUADRATIC / N**2`` for N intervals: a spline of N
+#: intervals needs more than the continuous requirement (it must start and end at rest, and
+#: follow the speed limit's profile with N cubics). Measured as the smallest speed limit that
+#: planned over the continuous requirement, and the requirement over the largest item speed
+#: that planned, to 0.4 % (two ramp-hold-ramp exercises, two session movements; see
+#: docs/planning.md): 20.5 % to 28.4 % at N = 20, 10.8 % to 14.3 % at 30, 4.8 % to 7.4 %
+#: at 50, 2.4 % to 2.9 % at 100; the allowance is above every one (30.8 %, 16.3 %, 7.8 %,
+#: 3.2 %; 1.4 % at 200, where about 1 % was measured).
+SPEED_GRID_LINEAR = 2.4
+#: See :data:`SPEED_GRID_LINEAR`.
+SPEED_GRID_QUADRATIC = 75.0
+
+
+def grid_allowance(intervals: int) -> float:
+    """The speed check's allowance for the NLP's grid of ``intervals`` intervals, relative:
+    a speed limit (or ``max_stretch``) suggestion is the continuous requirement times
+    (1 + allowance), a speed suggestion the largest that passes divided by it.
+
+    Examples
+    --------
+    >>> from prs3opt.ocp.feasibility import grid_allowance
+    >>> round(grid_allowance(20), 4), round(grid_allowance(100), 4)
+    (0.3075, 0.0315)
+    """
+    n = max(int(intervals), 1)
+    return SPEED_GRID_LINEAR / n + SPEED_GRID_QUADRATIC / n**2
+
 
 #: SI unit -> (factor, the unit users write, decimals printed in a suggestion).
 DIGITS: dict[str, tuple[float, str, int]] = {
@@ -503,7 +527,7 @@ def _speed(problem: OcpProblem, t: np.ndarray, q: np.ndarray, dq: np.ndarray,
     order = sorted((k for k in ratios if ratios[k].max() > 1), key=lambda k: -ratios[k].max())
     stretch_needed = _smallest(lambda x: needed(bounds, x) / x, duration, 1.0, 100.0)
     stretch_needed = 100.0 if stretch_needed is None else stretch_needed
-    grid = SPEED_GRID_MARGIN / problem.options.intervals
+    grid = grid_allowance(problem.options.intervals)
     stretch_fix = (phrase("max_stretch", ">=", stretch_needed * (1 + grid), "")
                    if stretch_needed * (1 + grid) <= 100 else "")
     fixes, needs = [], {}
