@@ -246,18 +246,26 @@ def plain_warnings(report: dict[str, Any]) -> list[str]:
     """Warnings in plain language from a report dict (report.json content).
 
     The notes (e.g. a programme's clipped ranges) come first, then every limit close to its
-    bound (:func:`is_close`), a session item whose full-range repetitions reach less than
-    :data:`UNDER_REACH` of an end range it prescribes, a plan slowed down by a binding
+    bound (:func:`is_close`; in ``time_optimal`` the limits within :data:`BINDING` in one
+    line: such a plan rides its limits by design), a session item whose full-range
+    repetitions reach less than :data:`UNDER_REACH` of an end range it prescribes, a plan
+    slowed down by a binding
     limit, a setpoint stream lagging behind the plan, and a tracking deviation.
     """
     side = (report.get("clinical") or {}).get("side", "right")
     link = (report.get("robot") or {}).get("link_length_m")
     out = [str(n) for n in report.get("notes", [])]
     margins = report.get("margins", {})
-    for name, m in sorted(margins.items(),
-                          key=lambda kv: relative_margin(kv[1]) or np.inf):
-        if is_close(name, m):
-            out.append(_close_warning(name, m, side, link))
+    close = [name for name, m in sorted(margins.items(),
+                                        key=lambda kv: relative_margin(kv[1]) or np.inf)
+             if is_close(name, m)]
+    riding = [n for n in close if relative_margin(margins[n]) < BINDING] \
+        if report.get("mode") == "time_optimal" else []
+    if riding:  # as fast as the limits allow: at them by design, said once
+        words = [limit_description(n, side) for n in riding]
+        out.append("The plan rides its limits by design (time_optimal is as fast as they"
+                   f" allow): {', '.join(dict.fromkeys(words))}.")
+    out += [_close_warning(n, margins[n], side, link) for n in close if n not in riding]
     for it in report.get("items", []):
         got = it.get("reached_deg") or {}
         for direction, want in (it.get("prescribed_deg") or {}).items():

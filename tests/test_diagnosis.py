@@ -25,7 +25,8 @@ from prs3opt.plan import plan_exercise
 from prs3opt.session import plan_session, scale_reference, session_from_dict
 
 #: The unit a suggestion is written in -> its SI factor (typed here, not taken from prs3opt).
-TO_SI = {"N": 1.0, "mm": 1e-3, "mm/s": 1e-3, "deg": math.pi / 180, "deg/s": math.pi / 180,
+TO_SI = {"N": 1.0, "mm": 1e-3, "mm/s": 1e-3, "mm/s^2": 1e-3, "mm/s^3": 1e-3,
+         "deg": math.pi / 180, "deg/s": math.pi / 180,
          "%": 0.01, "": 1.0}
 PHRASE = re.compile(r"^(?P<name>\S+) (?P<op>>=|<=) (?P<value>-?\d+(\.\d+)?)(?: (?P<unit>\S+))?$")
 
@@ -43,9 +44,9 @@ def ramp_hold_ramp(alpha: float, beta: float, ramp: float = 1.0) -> dict:
 
 
 def exercise(reference: dict, limits: dict | None = None, patient: str | None = "default",
-             intervals: int = 30, **more) -> PlanningExercise:
+             intervals: int = 30, mode: str = "shaped", **more) -> PlanningExercise:
     return PlanningExercise.model_validate({
-        "robot": "paper", "patient": patient, "mode": "shaped", "reference": reference,
+        "robot": "paper", "patient": patient, "mode": mode, "reference": reference,
         "limits": limits or {}, "ocp": {"intervals": intervals, **more.pop("ocp", {})},
         **more})
 
@@ -213,6 +214,89 @@ def test_beyond_the_hardware_the_exercise_must_change(robot) -> None:
                   robot=robot)
     refused(exercise(scale_reference(_spec(ref), wrong_side(op, value), (0.0, 0.0, 0.0)),
                      patient=None), robot, "")
+
+
+# ---------------------------------------------------------------------- track: rest to rest
+def _ruckig_duration(d: float, v: float, a: float, j: float) -> float:
+    """The least rest-to-rest duration over d, by Ruckig (an independent library)."""
+    from ruckig import InputParameter, Ruckig, Trajectory
+
+    inp = InputParameter(1)
+    inp.current_position, inp.target_position = [0.0], [d]
+    inp.current_velocity = inp.current_acceleration = [0.0]
+    inp.target_velocity = inp.target_acceleration = [0.0]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [v], [a], [j]
+    traj = Trajectory(1)
+    Ruckig(1).calculate(inp, traj)
+    return traj.duration
+
+
+def test_rest_to_rest_time_is_ruckigs_least_duration() -> None:
+    from itertools import product
+
+    from prs3opt.ocp.feasibility import rest_to_rest_time
+
+    for d, v, a, j in product([1e-3, 0.05, 0.2], [0.05, 0.25, 10.0], [0.1, 3.0, 100.0],
+                              [1.0, 60.0, 1e4]):
+        assert rest_to_rest_time(d, v, a, j) == pytest.approx(_ruckig_duration(d, v, a, j),
+                                                              rel=1e-9)
+    assert rest_to_rest_time(0.1, acceleration=0.4) == pytest.approx(1.0)  # 2 sqrt(d / a)
+    assert rest_to_rest_time(0.1, jerk=3.2) == pytest.approx(1.0)  # (32 d / j)^(1/3)
+    assert rest_to_rest_time(0.0, 0.1, 0.1, 0.1) == 0.0
+
+
+RAMP = {"type": "ramp", "duration": 1.0, "to": [0.0, 0.0, 0.3]}
+
+
+@pytest.mark.parametrize("key, low", [("slider_acceleration", 0.1), ("slider_jerk", 0.5)])
+def test_track_rest_to_rest_requirement_is_named_before_the_solve(robot, key, low) -> None:
+    # track keeps the reference's 1 s: every slider must go from rest to rest over its
+    # distance in it; the requirement is exact (Ruckig's least duration at it is 1 s), 2 %
+    # less is refused before the solve, and the suggestion (with the grid's allowance) plans
+    ex = exercise(RAMP, {key: low}, mode="track")
+    err = refused(ex, robot, key)
+    assert err.limit == key and "in track mode the timing is the reference's" in str(err)
+    name, op, value = parse(err.suggestions[0])
+    assert (name, op) == (key, ">=") and err.suggestions[0].endswith(
+        "mm/s^2" if key == "slider_acceleration" else "mm/s^3")
+    assert "\n" not in str(err) and "mode: shaped" in str(err)
+    d = err.details["distance"]
+    limits = {"v": 0.25, "a": 3.0, "j": 60.0}  # the paper robot's (configs/robot/paper.yaml)
+    limits["a" if key == "slider_acceleration" else "j"] = err.required
+    assert _ruckig_duration(d, limits["v"], limits["a"], limits["j"]) == pytest.approx(
+        1.0, rel=1e-7)
+    assert 0.04 < d < 0.06 and err.details["slider"] in (1, 2, 3)
+    refused(exercise(RAMP, {key: 0.98 * err.required}, mode="track"), robot, key)
+    plan = plan_exercise(exercise(RAMP, {key: value}, mode="track"), robot=robot)
+    assert plan.duration == pytest.approx(1.0)
+    # shaped (the alternative named): the time is free, and the low limit plans
+    assert plan_exercise(exercise(RAMP, {key: low}), robot=robot).duration > 1.0
+
+
+def test_track_beyond_the_robots_acceleration_asks_for_a_smaller_amplitude(tmp_path) -> None:
+    # the robot file's slider acceleration cannot be raised: a smaller movement, or shaped
+    slow = load_robot(_robot_file(tmp_path, "slider_acceleration: 3.0 ",
+                                  "slider_acceleration: 0.1 "))
+    err = refused(exercise(RAMP, mode="track"), slow, "slider_acceleration")
+    assert "beyond the robot file's limit" in str(err) and "mode: shaped" in str(err)
+    name, op, value = parse(err.suggestions[0])
+    assert (name, op) == ("amplitude", "<=") and 0.3 < value < 0.5
+
+    def ramp(scale: float) -> dict:
+        return {**RAMP, "to": [0.0, 0.0, 0.3 * scale]}
+
+    plan_exercise(exercise(ramp(value), mode="track"), robot=slow)
+    refused(exercise(ramp(1.25 * value), mode="track"), slow, "slider_acceleration")
+
+
+def test_track_motion_back_to_its_start_needs_nothing_of_the_sliders(robot) -> None:
+    # a plan that returns to its start pose can always meet the slider limits (it may
+    # deviate from the reference): no rest-to-rest requirement
+    from prs3opt.ocp.feasibility import diagnose
+    from prs3opt.plan import build_problem
+
+    ex = exercise(ramp_hold_ramp(0.0, 0.3), {"slider_acceleration": 0.01}, mode="track")
+    assert diagnose(build_problem(ex, robot=robot)[0]) == []
 
 
 # ---------------------------------------------------------------------- sessions

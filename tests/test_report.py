@@ -278,3 +278,22 @@ def test_an_item_that_falls_short_of_its_prescription_is_a_warning() -> None:
     w = plain_warnings({"kind": "session", "items": [item]})
     assert w == ["Item 3 (circumduction) reaches 3.1 deg of plantarflexion at full range, of"
                  " the 12.0 deg prescribed."]
+
+
+def test_time_optimal_rides_its_limits_in_one_plain_line() -> None:
+    # at its limits by design: one line naming them, no "within 0.0 %" warning per limit;
+    # a limit merely close (6.7 %) keeps its own warning, and shaped keeps them all
+    margins = {"force_max_2": _margin(249.99, 250.0), "force_max_3": _margin(249.999, 250.0),
+               "slider_jerk": _margin(59.999, 60.0, "m/s^3"),
+               "platform_speed": _margin(2.8, 3.0, "rad/s")}
+    rep = {"kind": "exercise", "exercise": "x", "mode": "time_optimal", "duration": 2.0,
+           "reference_duration": 4.0, "clinical": {"side": "right"}, "margins": margins}
+    w = plain_warnings(rep)
+    ride = [x for x in w if "rides its limits by design" in x]
+    assert len(ride) == 1 and "actuator 2" in ride[0] and "actuator 3" in ride[0]
+    assert "jerk" in ride[0] and "angular speed" not in ride[0]
+    assert not any("within 0.0 %" in x for x in w)
+    assert any("angular speed" in x and "within 6.7 %" in x for x in w)
+    shaped = plain_warnings({**rep, "mode": "shaped"})
+    assert not any("by design" in x for x in shaped)
+    assert sum("within 0.0 %" in x for x in shaped) == 3

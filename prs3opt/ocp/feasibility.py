@@ -26,7 +26,18 @@ The checks, each over the samples the mode must keep:
 * ``shaped`` only: the speed limits (``platform_speed``, ``slider_velocity``) within
   ``max_stretch``: the time the path needs at those limits alone, sum of dt max(1,
   |omega|/omega_max, |dH/dt|/v_max) over the reference, must fit in ``max_stretch`` times
-  its duration (a lower bound: the acceleration and jerk limits may need a little more).
+  its duration (a lower bound: the acceleration and jerk limits may need a little more);
+* ``track`` only: the slider limits of the motion from the start pose to the end pose at
+  rest in the reference's duration (the plan may leave the reference in between, not its
+  ends or its timing): each slider's least rest-to-rest time within ``slider_velocity``,
+  ``slider_acceleration`` and ``slider_jerk`` (:func:`rest_to_rest_time`, Ruckig's
+  profile) must fit in the duration; the requirement of each limit is exact, the
+  suggestion ``slider_acceleration >= 229.7 mm/s^2`` adds the grid allowance, or beyond the
+  robot file an amplitude, and ``mode: shaped`` (the time is free there) where a uniform
+  slow-down within ``max_stretch`` meets the limits.
+
+The speed suggestions add :func:`grid_allowance` to the continuous requirement (the NLP's
+spline of N intervals needs more, measured).
 """
 
 from __future__ import annotations
@@ -50,6 +61,7 @@ if TYPE_CHECKING:
     from prs3opt.ocp.problem import OcpProblem
 
 __all__ = ["check_feasibility", "diagnose", "infeasible", "Requirement", "phrase",
+           "rest_to_rest_time",
            "pose_words", "grid_allowance", "SUGGESTION_MARGIN", "SPEED_GRID_LINEAR",
            "SPEED_GRID_QUADRATIC", "DIGITS"]
 
@@ -89,6 +101,7 @@ def grid_allowance(intervals: int) -> float:
 #: SI unit -> (factor, the unit users write, decimals printed in a suggestion).
 DIGITS: dict[str, tuple[float, str, int]] = {
     "N": (1.0, "N", 1), "m": (1e3, "mm", 2), "m/s": (1e3, "mm/s", 1),
+    "m/s^2": (1e3, "mm/s^2", 1), "m/s^3": (1e3, "mm/s^3", 1),
     "rad": (1 / DEG, "deg", 2), "rad/s": (1 / DEG, "deg/s", 2), "": (1.0, "", 2),
     "%": (100.0, "%", 1),
 }
@@ -251,7 +264,7 @@ def diagnose(problem: OcpProblem, rate: float = 1000.0) -> list[Requirement]:
     ref = problem.reference
     n = max(int(np.ceil(ref.duration * rate)) + 1, 2)
     t = np.linspace(0.0, ref.duration, n)
-    q, dq, ddq, _ = ref.evaluate(t)
+    q, dq, ddq, dddq = ref.evaluate(t)
     ends = np.arange(n) if problem.is_path_mode else np.array([0, n - 1])
     found = _workspace(problem, t, q)
     found += _rom(problem, t, q, ends)
@@ -259,6 +272,8 @@ def diagnose(problem: OcpProblem, rate: float = 1000.0) -> list[Requirement]:
     found += _static_forces(problem, t, q, ends)
     if problem.mode == "shaped":
         found += _speed(problem, t, q, dq, ddq)
+    if problem.mode == "track":
+        found += _rest_to_rest(problem, t, q, dq, ddq, dddq)
     return found
 
 
@@ -266,7 +281,8 @@ def infeasible(found: list[Requirement], side: str = "right") -> InfeasiblePlan:
     """The error naming every requirement in ``found`` (the first is ``err.limit``)."""
     first = found[0]
     suggestions = [r.suggestion for r in found if r.suggestion]
-    only = [r for r in found if not r.suggestion and r.limit not in _SPEEDS]
+    only = [r for r in found if not r.suggestion and r.limit not in _SPEEDS
+            and (r.amplitude is not None or "rest_to_rest" not in r.extra)]
     stuck = [r.limit for r in only if r.amplitude is None or r.amplitude <= 0]
     amplitude = None
     if only and not stuck:
@@ -306,6 +322,17 @@ def _describe(r: Requirement, side: str) -> str:
         return f"{r.limit}: {r.what} ({pose_words(r.pose, side)})"
     if r.limit == "reachability":
         return f"reachability: {r.what} {where} (the mechanism's reach: the exercise must change)"
+    if "rest_to_rest" in r.extra:
+        x = r.extra
+        hardware = "" if r.suggestion else ", beyond the robot file's limit"
+        alt = f" (or: {', '.join(x['alternatives'])})" if x["alternatives"] else ""
+        need = f"{r.limit} >= {_value(r.limit, r.required)}"
+        return (f"{r.limit}: in track mode the timing is the reference's: slider {r.slider} must"
+                f" move {1e3 * x['distance']:.2f} mm from rest to rest in {x['duration']:.3f} s,"
+                f" which needs {need} (the least any motion needs; the optimiser's"
+                f" {x['intervals']} intervals need up to {100 * x['grid']:.0f} % more), the"
+                f" limit in force is {_value(r.limit, r.bound)}{hardware}; within the limits in"
+                f" force a motion needs {x['time_needed']:.3f} s{alt}")
     if r.limit in _SPEEDS:
         alt = r.extra["alternatives"]
         more = f" (or: {', '.join(alt)})" if alt else ""
@@ -566,3 +593,120 @@ def _smallest(at: Callable[[float], float], span: float, bound: float,
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if at(math.exp(mid)) <= span else (mid, hi)
     return math.exp(hi)
+
+
+# ====================================================================== track: rest to rest
+#: The limits of a track plan's rest-to-rest motion (:func:`rest_to_rest_time`).
+_REST_TO_REST = ("slider_velocity", "slider_acceleration", "slider_jerk")
+
+
+def rest_to_rest_time(distance: float, velocity: float | None = None,
+                      acceleration: float | None = None, jerk: float | None = None) -> float:
+    """The least time of a motion over ``distance`` (m) from rest to rest (velocity and
+    acceleration zero at both ends) within a velocity, acceleration and jerk limit (None or
+    inf: none): the time-optimal profile of constant jerk phases (at most seven), s.
+
+    Examples
+    --------
+    >>> from prs3opt.ocp.feasibility import rest_to_rest_time
+    >>> rest_to_rest_time(0.1, acceleration=0.4)  # bang-bang: 2 sqrt(d / a)
+    1.0
+    """
+    d = abs(float(distance))
+    v, a, j = (math.inf if x is None else float(x) for x in (velocity, acceleration, jerk))
+    if d == 0.0:
+        return 0.0
+    if math.isinf(a) and math.isinf(j):
+        return d / v if math.isfinite(v) else 0.0
+
+    def ramp(vp: float) -> float:  # time from rest to vp (acceleration back to 0)
+        if math.isinf(j):
+            return vp / a
+        return vp / a + a / j if vp >= a * a / j else 2.0 * math.sqrt(vp / j)
+
+    if math.isfinite(v) and v * ramp(v) <= d:
+        return ramp(v) + d / v  # cruise at v
+    # no cruise: the peak velocity vp with vp ramp(vp) = d (increasing in vp)
+    if math.isinf(j):
+        vp = math.sqrt(d * a)
+    else:
+        vp = (d * math.sqrt(j) / 2.0) ** (2.0 / 3.0)  # jerk alone
+        if vp > a * a / j:  # the acceleration limit is reached: vp^2/a + vp a/j = d
+            vp = 0.5 * a * (-a / j + math.sqrt((a / j) ** 2 + 4.0 * d / a))
+    return 2.0 * ramp(vp)
+
+
+def _rest_to_rest(problem: OcpProblem, t: np.ndarray, q: np.ndarray, dq: np.ndarray,
+                  ddq: np.ndarray, dddq: np.ndarray) -> list[Requirement]:
+    """track: the plan goes from the reference's start pose to its end pose at rest in the
+    reference's duration, each slider over its distance: it needs the least time of that
+    rest-to-rest motion within the slider limits (:func:`rest_to_rest_time`), whatever it
+    does in between (the other limits can only need more). The requirement of a limit is
+    exact (the others as they are); its suggestion adds :func:`grid_allowance` (the NLP's
+    piecewise-constant jerk on N intervals needed 10.8 %, 6.9 % and 3.2 % more slider
+    acceleration at N = 20, 30 and 60, and up to 1.3 % more jerk)."""
+    limits = problem.limits
+    bounds = {k: getattr(limits, k, None) for k in _REST_TO_REST}
+    if all(bounds[k] is None for k in _REST_TO_REST):
+        return []
+    robot = problem.robot
+    ends = q[[0, -1]]
+    h = robot.slider_motion(ends, np.zeros_like(ends), np.zeros_like(ends)).H
+    dist = np.abs(h[1] - h[0])
+    i = int(np.argmax(dist))
+    duration = float(t[-1] - t[0])
+
+    def time_at(b: dict[str, float | None], d: float = float(dist[i])) -> float:
+        return rest_to_rest_time(d, b["slider_velocity"], b["slider_acceleration"],
+                                 b["slider_jerk"])
+
+    needed = time_at(bounds)
+    if needed <= duration * (1 + 1e-9):
+        return []
+    motion = robot.slider_motion(q, dq, ddq, dddq)
+    # the reference slowed uniformly by s: the velocity falls as 1/s, acceleration 1/s^2, ...
+    peaks = {"slider_velocity": (np.abs(motion.dH).max(), 1.0),
+             "slider_acceleration": (np.abs(motion.ddH).max(), 2.0),
+             "slider_jerk": (np.abs(motion.dddH).max(), 3.0)}
+    stretch = max([1.0] + [(p / bounds[k]) ** (1 / n) for k, (p, n) in peaks.items()
+                           if bounds[k]])
+    alternatives = []
+    if stretch * (1 + grid_allowance(problem.options.intervals)) <= problem.options.max_stretch:
+        alternatives.append("mode: shaped (the time is free there)")
+
+    grid = 1 + grid_allowance(problem.options.intervals)
+    within = {k: None if b is None else b / grid for k, b in bounds.items()}
+
+    def ok(qs: np.ndarray) -> bool:  # an amplitude that fits, with the grid's allowance
+        hs = robot.slider_motion(qs[[0, -1]], np.zeros((2, 3)), np.zeros((2, 3))).H
+        return time_at(within, float(np.abs(hs[1] - hs[0]).max())) <= duration
+
+    out = []
+    for key in _REST_TO_REST:
+        bound = bounds[key]
+        if bound is None:
+            continue
+        others = {k: v for k, v in bounds.items() if k != key}
+        if time_at({**others, key: math.inf}) > duration:
+            continue  # no value of this limit alone fits: the others bind
+        else:
+            lo, hi = math.log(float(bound)), math.log(float(bound)) + math.log(2.0)
+            while time_at({**others, key: math.exp(hi)}) > duration:
+                hi += math.log(2.0)
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (lo, mid) if time_at({**others, key: math.exp(mid)}) <= duration \
+                    else (mid, hi)
+            need = math.exp(hi)
+        if need <= bound * (1 + RELATIVE_TOLERANCE):
+            continue
+        fix = _limit_fix(problem, key, need * grid)
+        out.append(Requirement(
+            key, float(need), float(bound), float(t[0]), 0, tuple(float(x) for x in q[0]), 1,
+            "a rest-to-rest motion in the reference's time", slider=i + 1, suggestion=fix,
+            amplitude=None if fix else _amplitude(ok, q[[0, -1]]),
+            extra={"rest_to_rest": True, "distance": float(dist[i]), "duration": duration,
+                   "intervals": int(problem.options.intervals),
+                   "grid": grid_allowance(problem.options.intervals),
+                   "time_needed": needed, "alternatives": alternatives}))
+    return out
