@@ -20,7 +20,7 @@ __all__ = ["item_infeasible", "largest_planned", "SPEED_RESOLUTION", "SPEED_STEP
 #: The relative resolution of the planned speed suggestion: the speed suggested planned and
 #: one this much faster did not (well inside the 2 % the tests hold a suggestion to).
 SPEED_RESOLUTION = 0.005
-#: The relative step of the search from the first guess to a bracket, up or down.
+#: The relative step of the search down from a first guess that does not plan.
 SPEED_STEP = 0.015
 #: Most plans the search tries on its way down before it gives up (no speed suggested).
 _DOWN_STEPS = 8
@@ -51,6 +51,9 @@ def item_infeasible(session: SessionConfig, k: int, scales: list[float], scale: 
         diagnosis' speed check; with it a movement too fast for the speed limits within
         ``max_stretch`` gets the item's speed that fits (the largest, by bisection, less the
         speed check's grid allowance), ``items[0].speed <= 12.34 deg/s``, as an alternative.
+        Also where IPOPT failed with a speed limit active, ``exc.limit == "solver"``: the
+        movement passes the speed check but is too fast for the OCP's grid; the speed that
+        planned is then the suggestion, ``; to plan: items[0].speed <= 12.34 deg/s``.
     speed_plans : callable, optional
         ``speed_plans(v)``: whether the repetition at peak speed ``v`` plans (on the OCP's
         own grid, verified); with it the speed suggested is one that planned, the largest
@@ -73,7 +76,10 @@ def item_infeasible(session: SessionConfig, k: int, scales: list[float], scale: 
         else:
             suggestions.append(phrase(f"items[{k}].amplitude", "<=", fraction, "%"))
     alternatives = list(exc.details.get("alternatives", []))
-    if speed_fits is not None and exc.limit in ("platform_speed", "slider_velocity") \
+    speeds = ("platform_speed", "slider_velocity")
+    # IPOPT failed at a speed limit the speed check passes: too fast for the OCP's grid
+    solver = exc.limit == "solver" and bool(set(exc.details.get("active") or {}) & set(speeds))
+    if speed_fits is not None and (exc.limit in speeds or solver) \
             and item.movement is not None and item.speed:
         # from half the session's platform speed limit (the movement needs no slowing there
         # unless its sliders do): lower speeds make long references, slow to check
@@ -82,9 +88,13 @@ def item_infeasible(session: SessionConfig, k: int, scales: list[float], scale: 
         if v is not None:
             guess = v / (1 + grid_allowance(intervals))
             v = guess if speed_plans is None else largest_planned(speed_plans, guess, v)
-        if v is not None:
+        if v is not None and solver:
+            suggestions.append(phrase(f"items[{k}].speed", "<=", v, "rad/s"))
+        elif v is not None:
             alternatives.append(phrase(f"items[{k}].speed", "<=", v, "rad/s"))
     text = str(exc)
+    if solver and suggestions:
+        text += f"; to plan: {', '.join(suggestions)}"
     if "; to plan: " in text:
         text = text.rsplit("; to plan: ", 1)[0] + f"; to plan: {', '.join(suggestions)}"
     if len(alternatives) > len(exc.details.get("alternatives", [])):
@@ -113,27 +123,19 @@ def _largest(fits: Callable[[float], bool], top: float, bottom: float,
 def largest_planned(plans: Callable[[float], bool], guess: float, top: float
                     ) -> float | None:
     """The largest speed that plans, found from ``guess`` (below ``top``, the continuous
-    speed check's largest: no faster speed passes it): steps of :data:`SPEED_STEP` up or
-    down to a bracket [planned, failed], then bisection (log scale) to
-    :data:`SPEED_RESOLUTION`; None when no speed down to ``guess`` (1 - SPEED_STEP)^8 plans.
+    speed check's largest: no faster speed passes it): when ``guess`` plans, bisection (log
+    scale) of [guess, top] to :data:`SPEED_RESOLUTION`; else steps of :data:`SPEED_STEP`
+    down to one that plans, then bisection; None when no speed down to ``guess`` (1 +
+    SPEED_STEP)^-8 plans.
 
     Every value returned has planned (``plans(v)`` was true): a suggestion right by
     construction, on the OCP's own grid (the continuous requirement needs about 20 % more
     at 20 intervals, 2.6 % at 100: :func:`prs3opt.ocp.feasibility.grid_allowance`).
     """
     lo: float | None = None
-    hi: float = top
+    hi = top
     if plans(guess):
         lo = guess
-        while lo * (1 + SPEED_STEP) < top:
-            x = lo * (1 + SPEED_STEP)
-            if not plans(x):
-                hi = x
-                break
-            lo = x
-        else:
-            if plans(top):
-                return top
     else:
         hi = guess
         for _ in range(_DOWN_STEPS):

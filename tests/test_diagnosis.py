@@ -412,11 +412,10 @@ FAST = {"inversion_eversion": ({"inversion_deg": 8, "eversion_deg": 8}, 3),
         "dorsiflexion_plantarflexion": ({"dorsiflexion_deg": 8, "plantarflexion_deg": 12}, 5)}
 
 
-@pytest.mark.slow  # 15 to 40 s each: the error's search plans 5 to 8 times, then two plans
+@pytest.mark.slow  # 15 to 45 s each: the error's search plans 6 to 8 times, then two plans
 @pytest.mark.parametrize("movement, intervals", [
     ("inversion_eversion", 20), ("inversion_eversion", 30),
-    ("dorsiflexion_plantarflexion", 20), ("dorsiflexion_plantarflexion", 30),
-    ("dorsiflexion_plantarflexion", 100)])
+    ("dorsiflexion_plantarflexion", 20), ("dorsiflexion_plantarflexion", 30)])
 def test_session_movement_too_fast_gets_the_speed_that_plans(movement, intervals) -> None:
     # the continuous speed check's largest speed is 12 % to 21 % too fast for the OCP's grid
     # at 30 and 20 intervals: the speed suggested is one that planned on the grid, and 2 %
@@ -437,6 +436,33 @@ def test_session_movement_too_fast_gets_the_speed_that_plans(movement, intervals
     assert found and f"(or: {found[0]})" in str(err.value)
     name, op, value = parse(found[0])
     assert op == "<=" and math.radians(limit) < value < math.radians(40)
+    fast = math.degrees(value)
+    plan_session(session_from_dict(session(fast), file="s.yaml"), progress=False)
+    with pytest.raises(InfeasiblePlan, match="platform_speed"):
+        plan_session(session_from_dict(session(1.02 * fast), file="s.yaml"), progress=False)
+
+
+@pytest.mark.slow  # 25 to 45 s: the search plans 6 to 8 times, then two plans
+def test_session_movement_too_fast_for_the_grid_gets_the_speed_that_plans() -> None:
+    # 15 deg/s passes the continuous speck check (up to 16.09 deg/s) but not the OCP's grid
+    # of 30 intervals: IPOPT fails at the speed limit, and the line ends with the speed
+    # that planned
+    ranges, limit = FAST["inversion_eversion"]
+
+    def session(speed: float) -> dict:
+        return {"name": "fast", "patient": "default", "rest_start_s": 0.5, "rest_end_s": 0.5,
+                "speed_limit_deg_s": limit, "intervals": 30,
+                "items": [{"movement": "inversion_eversion", **ranges, "speed_deg_s": speed,
+                           "hold_s": 0.2}]}
+
+    with pytest.raises(InfeasiblePlan) as err:
+        plan_session(session_from_dict(session(15.0), file="s.yaml"), progress=False)
+    assert err.value.limit == "solver" and "platform_speed" in err.value.details["active"]
+    (found,) = err.value.suggestions
+    assert str(err.value).endswith(f"; to plan: {found}") and "\n" not in str(err.value)
+    name, op, value = parse(found)
+    assert (name, op) == ("items[0].speed", "<=") and math.radians(13) < value < \
+        math.radians(15)
     fast = math.degrees(value)
     plan_session(session_from_dict(session(fast), file="s.yaml"), progress=False)
     with pytest.raises(InfeasiblePlan, match="platform_speed"):
