@@ -25,7 +25,8 @@ from prs3opt.plan import plan_exercise
 from prs3opt.session import plan_session, scale_reference, session_from_dict
 
 #: The unit a suggestion is written in -> its SI factor (typed here, not taken from prs3opt).
-TO_SI = {"N": 1.0, "mm": 1e-3, "mm/s": 1e-3, "deg": math.pi / 180, "deg/s": math.pi / 180,
+TO_SI = {"N": 1.0, "mm": 1e-3, "mm/s": 1e-3, "mm/s^2": 1e-3, "mm/s^3": 1e-3,
+         "deg": math.pi / 180, "deg/s": math.pi / 180,
          "%": 0.01, "": 1.0}
 PHRASE = re.compile(r"^(?P<name>\S+) (?P<op>>=|<=) (?P<value>-?\d+(\.\d+)?)(?: (?P<unit>\S+))?$")
 
@@ -43,9 +44,9 @@ def ramp_hold_ramp(alpha: float, beta: float, ramp: float = 1.0) -> dict:
 
 
 def exercise(reference: dict, limits: dict | None = None, patient: str | None = "default",
-             intervals: int = 30, **more) -> PlanningExercise:
+             intervals: int = 30, mode: str = "shaped", **more) -> PlanningExercise:
     return PlanningExercise.model_validate({
-        "robot": "paper", "patient": patient, "mode": "shaped", "reference": reference,
+        "robot": "paper", "patient": patient, "mode": mode, "reference": reference,
         "limits": limits or {}, "ocp": {"intervals": intervals, **more.pop("ocp", {})},
         **more})
 
@@ -126,6 +127,22 @@ def test_speed_suggestion_plans_and_two_percent_less_does_not(robot) -> None:
             "platform_speed")
 
 
+@pytest.mark.parametrize("intervals", [20, 30])
+def test_speed_suggestion_plans_on_a_coarse_grid(robot, intervals) -> None:
+    # the continuous requirement is a lower bound (2 % below it fails the diagnosis); the
+    # NLP's spline of 20 or 30 intervals needs 21 % or 11 % more, and the suggestion's grid
+    # allowance covers it (so the suggestion plans, a little above what is needed)
+    ref = ramp_hold_ramp(0.0, 0.3)
+    err = refused(exercise(ref, intervals=intervals, speed_limit=0.09), robot,
+                  "platform_speed")
+    name, op, value = parse(err.suggestions[0])
+    assert (name, op) == ("speed_limit", ">=")
+    assert {20: 1.2, 30: 1.1}[intervals] < value / err.required < 1.35
+    plan_exercise(exercise(ref, intervals=intervals, speed_limit=value), robot=robot)
+    refused(exercise(ref, intervals=intervals, speed_limit=0.98 * err.required), robot,
+            "platform_speed")
+
+
 def test_speed_beyond_the_robot_asks_for_a_longer_exercise(tmp_path) -> None:
     # the robot file's platform speed cannot be raised: lengthen the exercise (max_stretch)
     slow = load_robot(_robot_file(tmp_path, "platform_speed: 3.0 ", "platform_speed: 0.09"))
@@ -199,6 +216,89 @@ def test_beyond_the_hardware_the_exercise_must_change(robot) -> None:
                      patient=None), robot, "")
 
 
+# ---------------------------------------------------------------------- track: rest to rest
+def _ruckig_duration(d: float, v: float, a: float, j: float) -> float:
+    """The least rest-to-rest duration over d, by Ruckig (an independent library)."""
+    from ruckig import InputParameter, Ruckig, Trajectory
+
+    inp = InputParameter(1)
+    inp.current_position, inp.target_position = [0.0], [d]
+    inp.current_velocity = inp.current_acceleration = [0.0]
+    inp.target_velocity = inp.target_acceleration = [0.0]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [v], [a], [j]
+    traj = Trajectory(1)
+    Ruckig(1).calculate(inp, traj)
+    return traj.duration
+
+
+def test_rest_to_rest_time_is_ruckigs_least_duration() -> None:
+    from itertools import product
+
+    from prs3opt.ocp.feasibility import rest_to_rest_time
+
+    for d, v, a, j in product([1e-3, 0.05, 0.2], [0.05, 0.25, 10.0], [0.1, 3.0, 100.0],
+                              [1.0, 60.0, 1e4]):
+        assert rest_to_rest_time(d, v, a, j) == pytest.approx(_ruckig_duration(d, v, a, j),
+                                                              rel=1e-9)
+    assert rest_to_rest_time(0.1, acceleration=0.4) == pytest.approx(1.0)  # 2 sqrt(d / a)
+    assert rest_to_rest_time(0.1, jerk=3.2) == pytest.approx(1.0)  # (32 d / j)^(1/3)
+    assert rest_to_rest_time(0.0, 0.1, 0.1, 0.1) == 0.0
+
+
+RAMP = {"type": "ramp", "duration": 1.0, "to": [0.0, 0.0, 0.3]}
+
+
+@pytest.mark.parametrize("key, low", [("slider_acceleration", 0.1), ("slider_jerk", 0.5)])
+def test_track_rest_to_rest_requirement_is_named_before_the_solve(robot, key, low) -> None:
+    # track keeps the reference's 1 s: every slider must go from rest to rest over its
+    # distance in it; the requirement is exact (Ruckig's least duration at it is 1 s), 2 %
+    # less is refused before the solve, and the suggestion (with the grid's allowance) plans
+    ex = exercise(RAMP, {key: low}, mode="track")
+    err = refused(ex, robot, key)
+    assert err.limit == key and "in track mode the timing is the reference's" in str(err)
+    name, op, value = parse(err.suggestions[0])
+    assert (name, op) == (key, ">=") and err.suggestions[0].endswith(
+        "mm/s^2" if key == "slider_acceleration" else "mm/s^3")
+    assert "\n" not in str(err) and "mode: shaped" in str(err)
+    d = err.details["distance"]
+    limits = {"v": 0.25, "a": 3.0, "j": 60.0}  # the paper robot's (configs/robot/paper.yaml)
+    limits["a" if key == "slider_acceleration" else "j"] = err.required
+    assert _ruckig_duration(d, limits["v"], limits["a"], limits["j"]) == pytest.approx(
+        1.0, rel=1e-7)
+    assert 0.04 < d < 0.06 and err.details["slider"] in (1, 2, 3)
+    refused(exercise(RAMP, {key: 0.98 * err.required}, mode="track"), robot, key)
+    plan = plan_exercise(exercise(RAMP, {key: value}, mode="track"), robot=robot)
+    assert plan.duration == pytest.approx(1.0)
+    # shaped (the alternative named): the time is free, and the low limit plans
+    assert plan_exercise(exercise(RAMP, {key: low}), robot=robot).duration > 1.0
+
+
+def test_track_beyond_the_robots_acceleration_asks_for_a_smaller_amplitude(tmp_path) -> None:
+    # the robot file's slider acceleration cannot be raised: a smaller movement, or shaped
+    slow = load_robot(_robot_file(tmp_path, "slider_acceleration: 3.0 ",
+                                  "slider_acceleration: 0.1 "))
+    err = refused(exercise(RAMP, mode="track"), slow, "slider_acceleration")
+    assert "beyond the robot file's limit" in str(err) and "mode: shaped" in str(err)
+    name, op, value = parse(err.suggestions[0])
+    assert (name, op) == ("amplitude", "<=") and 0.3 < value < 0.5
+
+    def ramp(scale: float) -> dict:
+        return {**RAMP, "to": [0.0, 0.0, 0.3 * scale]}
+
+    plan_exercise(exercise(ramp(value), mode="track"), robot=slow)
+    refused(exercise(ramp(1.25 * value), mode="track"), slow, "slider_acceleration")
+
+
+def test_track_motion_back_to_its_start_needs_nothing_of_the_sliders(robot) -> None:
+    # a plan that returns to its start pose can always meet the slider limits (it may
+    # deviate from the reference): no rest-to-rest requirement
+    from prs3opt.ocp.feasibility import diagnose
+    from prs3opt.plan import build_problem
+
+    ex = exercise(ramp_hold_ramp(0.0, 0.3), {"slider_acceleration": 0.01}, mode="track")
+    assert diagnose(build_problem(ex, robot=robot)[0]) == []
+
+
 # ---------------------------------------------------------------------- sessions
 def _left_patient(tmp_path: Path) -> str:
     text = (Path(__file__).parents[1] / "configs" / "patients" / "default.yaml").read_text()
@@ -248,6 +348,26 @@ def test_session_names_item_repetitions_and_degrees_for_a_left_foot(tmp_path) ->
                                        file="s.yaml"), progress=False)
 
 
+def test_a_session_item_error_keeps_its_cause_and_the_cli_one_line(tmp_path, capsys) -> None:
+    import yaml
+
+    from prs3opt.cli import main
+
+    cfg = session_from_dict(_session(tmp_path, 4.0, 2.0), file="s.yaml")
+    with pytest.raises(InfeasiblePlan) as err:
+        plan_session(cfg, progress=False)
+    cause = err.value.__cause__
+    # the repetition's own diagnosis, before the session's words were added
+    assert isinstance(cause, InfeasiblePlan) and cause.limit == "spherical_cone"
+    assert not str(cause).startswith("s.yaml") and str(err.value).startswith("s.yaml")
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(_session(tmp_path, 4.0, 2.0)))
+    assert main(["session", str(path), "--out", str(tmp_path / "out")]) == 3
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "spherical_cone" in lines[0] and "Traceback" not in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
 # ---------------------------------------------------------------------- IPOPT
 def test_an_ipopt_failure_names_the_active_limits(robot) -> None:
     # 2 % above the speed requirement on a coarse grid: the diagnosis passes, IPOPT does not
@@ -287,13 +407,26 @@ def test_session_exercise_item_gets_an_amplitude_in_percent(tmp_path) -> None:
         plan_session(session_from_dict(session(1.02 * value), file="s.yaml"), progress=False)
 
 
-@pytest.mark.slow  # about 25 s: three session plans, one of them stretched to the limit
-def test_session_movement_too_fast_gets_the_speed_that_fits(tmp_path) -> None:
+#: Session movements too fast for the session's speed limit (deg, deg/s), at 40 deg/s.
+FAST = {"inversion_eversion": ({"inversion_deg": 8, "eversion_deg": 8}, 3),
+        "dorsiflexion_plantarflexion": ({"dorsiflexion_deg": 8, "plantarflexion_deg": 12}, 5)}
+
+
+@pytest.mark.slow  # 15 to 45 s each: the error's search plans 6 to 8 times, then two plans
+@pytest.mark.parametrize("movement, intervals", [
+    ("inversion_eversion", 20), ("inversion_eversion", 30),
+    ("dorsiflexion_plantarflexion", 20), ("dorsiflexion_plantarflexion", 30)])
+def test_session_movement_too_fast_gets_the_speed_that_plans(movement, intervals) -> None:
+    # the continuous speed check's largest speed is 12 % to 21 % too fast for the OCP's grid
+    # at 30 and 20 intervals: the speed suggested is one that planned on the grid, and 2 %
+    # faster does not plan
+    ranges, limit = FAST[movement]
+
     def session(speed: float) -> dict:
         return {"name": "fast", "patient": "default", "rest_start_s": 0.5, "rest_end_s": 0.5,
-                "speed_limit_deg_s": 5, "intervals": 100,
-                "items": [{"movement": "dorsiflexion_plantarflexion", "dorsiflexion_deg": 8,
-                           "plantarflexion_deg": 12, "speed_deg_s": speed, "hold_s": 0.2}]}
+                "speed_limit_deg_s": limit, "intervals": intervals,
+                "items": [{"movement": movement, **ranges, "speed_deg_s": speed,
+                           "hold_s": 0.2}]}
 
     with pytest.raises(InfeasiblePlan) as err:
         plan_session(session_from_dict(session(40.0), file="s.yaml"), progress=False)
@@ -302,7 +435,34 @@ def test_session_movement_too_fast_gets_the_speed_that_fits(tmp_path) -> None:
     found = [a for a in err.value.details["alternatives"] if a.startswith("items[0].speed")]
     assert found and f"(or: {found[0]})" in str(err.value)
     name, op, value = parse(found[0])
-    assert op == "<=" and math.radians(5) < value < math.radians(40)
+    assert op == "<=" and math.radians(limit) < value < math.radians(40)
+    fast = math.degrees(value)
+    plan_session(session_from_dict(session(fast), file="s.yaml"), progress=False)
+    with pytest.raises(InfeasiblePlan, match="platform_speed"):
+        plan_session(session_from_dict(session(1.02 * fast), file="s.yaml"), progress=False)
+
+
+@pytest.mark.slow  # 25 to 45 s: the search plans 6 to 8 times, then two plans
+def test_session_movement_too_fast_for_the_grid_gets_the_speed_that_plans() -> None:
+    # 15 deg/s passes the continuous speck check (up to 16.09 deg/s) but not the OCP's grid
+    # of 30 intervals: IPOPT fails at the speed limit, and the line ends with the speed
+    # that planned
+    ranges, limit = FAST["inversion_eversion"]
+
+    def session(speed: float) -> dict:
+        return {"name": "fast", "patient": "default", "rest_start_s": 0.5, "rest_end_s": 0.5,
+                "speed_limit_deg_s": limit, "intervals": 30,
+                "items": [{"movement": "inversion_eversion", **ranges, "speed_deg_s": speed,
+                           "hold_s": 0.2}]}
+
+    with pytest.raises(InfeasiblePlan) as err:
+        plan_session(session_from_dict(session(15.0), file="s.yaml"), progress=False)
+    assert err.value.limit == "solver" and "platform_speed" in err.value.details["active"]
+    (found,) = err.value.suggestions
+    assert str(err.value).endswith(f"; to plan: {found}") and "\n" not in str(err.value)
+    name, op, value = parse(found)
+    assert (name, op) == ("items[0].speed", "<=") and math.radians(13) < value < \
+        math.radians(15)
     fast = math.degrees(value)
     plan_session(session_from_dict(session(fast), file="s.yaml"), progress=False)
     with pytest.raises(InfeasiblePlan, match="platform_speed"):
