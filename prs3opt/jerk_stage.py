@@ -61,7 +61,8 @@ from prs3opt.ocp.transcriptions.junctions import jumps
 from prs3opt.reachability import Stretch
 
 __all__ = ["JerkRun", "jerk_run", "families", "clear_solvers", "JERK_STEP", "JERK_SCALE",
-           "TOLERANCE", "MAX_ITER", "MU_INIT", "GRADING", "ZONE", "MIN_INTERVALS", "path_grid"]
+           "TOLERANCE", "MAX_ITER", "MU_INIT", "GRADING", "ZONE", "MIN_INTERVALS", "path_grid",
+           "stage_functions", "build_solver", "STAGE_PARAMETERS", "SCALED"]
 
 #: Mean grid step along the path, s of reference time (the grid crowds its points next to
 #: the stops, :func:`path_grid`). Halving it shortens the shipped exercises' runs by 0.08 %
@@ -97,10 +98,10 @@ _FRACTIONS = {"L": 0.0, "M": 0.5, "R": 1.0}
 _FRACTION_INDEX = {name: i for i, name in enumerate(_FRACTIONS)}
 _LAST = len(_FRACTIONS) - 1
 #: The families whose rows are divided by a scale (their bound), in the parameters' order.
-_SCALED = ("force", "acceleration", "cap", "jerk")
+SCALED = ("force", "acceleration", "cap", "jerk")
 #: Parameters of one interval: 25 coefficients at each check point, its length and the
 #: families' scales.
-_NP = 25 * len(_FRACTIONS) + 1 + len(_SCALED)
+STAGE_PARAMETERS = 25 * len(_FRACTIONS) + 1 + len(SCALED)
 _INSIDE = 1e-9
 _REST = 1e-6
 _H_MIN, _H_MAX = 1e-6, 1e4
@@ -215,8 +216,8 @@ def _row_bounds(lim: dict[str, Any], fams: tuple[str, ...], points: str | None =
                 lo.append(np.full(3, -lim[f]))
                 hi.append(np.full(3, lim[f]))
             if scales is not None:
-                lo[-1] = lo[-1] / scales[_SCALED.index(f)]
-                hi[-1] = hi[-1] / scales[_SCALED.index(f)]
+                lo[-1] = lo[-1] / scales[SCALED.index(f)]
+                hi[-1] = hi[-1] / scales[SCALED.index(f)]
     return np.concatenate(lo), np.concatenate(hi)
 
 
@@ -233,16 +234,16 @@ def _family_rows(f: str, k: ca.SX, v: ca.SX, a: ca.SX, j: ca.SX) -> ca.SX:
     return k[12:15] * j + k[18:21] * v * a + k[21:24] * v**3
 
 
-def _stage(fams: tuple[str, ...]) -> tuple[ca.Function, ca.Function]:
+def stage_functions(fams: tuple[str, ...]) -> tuple[ca.Function, ca.Function]:
     """One interval's rows g(z, p) and the last grid point's rows, as SX Functions.
 
     z = (V_k, A_k, eta_k, zeta_k, V_{k+1}, A_{k+1}) with h = eta ds and j = zeta
     JERK_SCALE; p = (the path's coefficients at the check points, :data:`_FRACTIONS`, 25
     each, and ds)."""
     z = ca.SX.sym("z", 6)
-    p = ca.SX.sym("p", _NP)
+    p = ca.SX.sym("p", STAGE_PARAMETERS)
     v0, a0, eta, zeta, v1, a1 = (z[i] for i in range(6))
-    ds = p[_NP - 1 - len(_SCALED)]
+    ds = p[STAGE_PARAMETERS - 1 - len(SCALED)]
     h, j = eta * ds, zeta * JERK_SCALE
     rows = [(a1 - a0 - j * h), (v1 - v0 - a0 * h - j * h**2 / 2),
             (v0 * h + a0 * h**2 / 2 + j * h**3 / 6) / ds - 1.0]
@@ -251,15 +252,15 @@ def _stage(fams: tuple[str, ...]) -> tuple[ca.Function, ca.Function]:
         t = frac * h
         state[name] = (p[25 * i: 25 * i + 25], v0 + a0 * t + j * t**2 / 2, a0 + j * t)
     state["L"], state["R"] = (p[0:25], v0, a0), (p[25 * _LAST: 25 * _LAST + 25], v1, a1)
-    scale = dict(zip(_SCALED, (p[_NP - len(_SCALED) + i] for i in range(len(_SCALED))),
+    scale = dict(zip(SCALED, (p[STAGE_PARAMETERS - len(SCALED) + i] for i in range(len(SCALED))),
                      strict=True))
     for f in fams:
         for where in _POINTS[f]:
             k, v, a = state[where]
             rows.append(_family_rows(f, k, v, a, j) / scale[f])
     stage = ca.Function("jerk_stage", [z, p], [ca.vertcat(*rows)])
-    zl, kl = ca.SX.sym("zl", 2), ca.SX.sym("kl", 25 + len(_SCALED))
-    sl = dict(zip(_SCALED, (kl[25 + i] for i in range(len(_SCALED))), strict=True))
+    zl, kl = ca.SX.sym("zl", 2), ca.SX.sym("kl", 25 + len(SCALED))
+    sl = dict(zip(SCALED, (kl[25 + i] for i in range(len(SCALED))), strict=True))
     last = [_family_rows(f, kl, zl[0], zl[1], 0) / sl[f] for f in fams
             if f not in ("jerk", "cap")]
     end = ca.Function("jerk_last", [zl, kl], [ca.vertcat(*last) if last else ca.SX(0, 1)])
@@ -294,18 +295,18 @@ def _block_triplets(sp: ca.Sparsity, n: int, row_step: int, col_step: int, row_e
             np.concatenate([k * col_step + np.tile(c, n), col_end + ce]))
 
 
-def _build(n: int, fams: tuple[str, ...], warm: bool) -> ca.Function:
+def build_solver(n: int, fams: tuple[str, ...], warm: bool) -> ca.Function:
     """The IPOPT solver of a run of ``n`` intervals with the families ``fams``."""
-    stage, end = _stage(fams)
+    stage, end = stage_functions(fams)
     r = stage.size1_out(0)
     rl = end.size1_out(0)
     nx = 4 * n + 2
     x = ca.MX.sym("x", nx)
-    par = ca.MX.sym("p", _NP * n + 25 + len(_SCALED))
+    par = ca.MX.sym("p", STAGE_PARAMETERS * n + 25 + len(SCALED))
     idx = (4 * np.arange(n)[None, :] + np.arange(6)[:, None]).ravel(order="F")
     zs = ca.reshape(x[idx.tolist()], 6, n)
-    ps = ca.reshape(par[:_NP * n], _NP, n)
-    zl, pl = x[nx - 2:], par[_NP * n:]
+    ps = ca.reshape(par[:STAGE_PARAMETERS * n], STAGE_PARAMETERS, n)
+    zl, pl = x[nx - 2:], par[STAGE_PARAMETERS * n:]
     g = ca.vertcat(ca.vec(stage.map(n)(zs, ps)), end(zl, pl))
     zz, pp = stage.sx_in(0), stage.sx_in(1)
     zle, ple = end.sx_in(0), end.sx_in(1)
@@ -332,7 +333,7 @@ def _build(n: int, fams: tuple[str, ...], warm: bool) -> ca.Function:
                         _nonzeros(hes_end(zl, pl, lam_g[n * r:])))
     hess = _scatter(h_vals, h_rows, h_cols, (nx, nx))
     nlp = {"x": x, "p": par, "f": 0, "g": g}
-    ds_of = par[_NP - 1 - len(_SCALED):_NP * n:_NP]
+    ds_of = par[STAGE_PARAMETERS - 1 - len(SCALED):STAGE_PARAMETERS * n:STAGE_PARAMETERS]
     nlp["f"] = ca.dot(x[2:4 * n:4], ds_of)
     opts: dict[str, Any] = {
         "print_time": False,
@@ -354,7 +355,7 @@ def _solver(n: int, fams: tuple[str, ...], warm: bool) -> tuple[ca.Function, flo
     if key in _SOLVERS:
         return _SOLVERS[key], 0.0
     start = time.perf_counter()
-    _SOLVERS[key] = _build(n, fams, warm)
+    _SOLVERS[key] = build_solver(n, fams, warm)
     return _SOLVERS[key], time.perf_counter() - start
 
 
@@ -441,7 +442,7 @@ def _coefficients(problem: OcpProblem, sigma: np.ndarray) -> np.ndarray:
 
 
 def _scales(lim: dict[str, Any]) -> np.ndarray:
-    """Each scaled family's scale (:data:`_SCALED`): its largest finite bound, in its
+    """Each scaled family's scale (:data:`SCALED`): its largest finite bound, in its
     units (the rows divided by it are of order one at the bound), 1 where it has none."""
     force = np.abs(np.concatenate([lim["force_lo"], lim["force_hi"]]))
     out = [force[np.isfinite(force)].max(initial=0.0), lim["acceleration"], 1.0, lim["jerk"]]

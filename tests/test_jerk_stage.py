@@ -37,17 +37,17 @@ def test_assembled_derivatives_are_casadis_own():
     """The Jacobian and Hessian scattered from one interval's equal CasADi's derivatives of
     the whole constraint vector, at a random point (exactly: the same operations)."""
     n, fams = 6, ("force", "acceleration", "cap", "jerk")
-    solver = jerk_stage._build(n, fams, False)
+    solver = jerk_stage.build_solver(n, fams, False)
     jac_g, hess = solver.get_function("nlp_jac_g"), solver.get_function("nlp_hess_l")
     rng = np.random.default_rng(3)
     x = rng.normal(size=4 * n + 2)
-    npar = jerk_stage._NP
-    nend = 25 + len(jerk_stage._SCALED)
+    npar = jerk_stage.STAGE_PARAMETERS
+    nend = 25 + len(jerk_stage.SCALED)
     p = rng.normal(size=npar * n + nend)
-    p = np.where(np.arange(p.size) % npar >= npar - 1 - len(jerk_stage._SCALED),
+    p = np.where(np.arange(p.size) % npar >= npar - 1 - len(jerk_stage.SCALED),
                  rng.uniform(0.5, 1.5, p.size), p)  # lengths and scales positive
     X, P = ca.MX.sym("x", 4 * n + 2), ca.MX.sym("p", npar * n + nend)
-    stage, end = jerk_stage._stage(fams)
+    stage, end = jerk_stage.stage_functions(fams)
     idx = (4 * np.arange(n)[None, :] + np.arange(6)[:, None]).ravel(order="F").tolist()
     g = ca.vertcat(ca.vec(stage.map(n)(ca.reshape(X[idx], 6, n),
                                        ca.reshape(P[:npar * n], npar, n))),
