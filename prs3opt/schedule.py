@@ -14,10 +14,13 @@ stands still, so this has no effect on the motion). Only the runs are hurried:
 * without a slider jerk limit the profile itself is the plan: computed with the bounds
   backed off as the OCP's and with a check point inside every grid interval, then verified
   densely like every plan (:func:`prs3opt.plan.solve_within_limits`);
-* with the jerk limit each run is an NLP of its own (:func:`prs3opt.ocp.solve_ocp` on a
-  :class:`~prs3opt.reference.WindowReference` of the run, its share of the intervals),
-  started at a constant pace of sigma with the profile's duration, :data:`GUESS_STRETCH`
-  slower.
+* with the jerk limit each run is planned on a fixed grid of its path, time the unknown
+  (:func:`prs3opt.jerk_stage.jerk_run`), started at a smoothstep between its stops with the
+  profile's durations, :data:`GUESS_STRETCH` slower; where that NLP does not converge or the
+  stage does not apply (a wrench that depends on time), and without the jerk limit where the
+  profile cannot be the plan, the run is an NLP of its own (:func:`prs3opt.ocp.solve_ocp` on
+  a :class:`~prs3opt.reference.WindowReference` of the run, its share of the intervals),
+  started at a constant pace of sigma with the profile's duration, GUESS_STRETCH slower.
 
 The runs' plans and the holds are put together into one :class:`~prs3opt.ocp.PathTrajectory`
 along the whole reference (:func:`assemble`); :func:`departures` lists where the plan's
@@ -52,12 +55,12 @@ __all__ = ["Certificate", "solve_time_optimal", "profile_cubic", "assemble", "de
            "certificate", "solver_words", "GUESS_STRETCH", "MIN_RUN_INTERVALS", "PLAN_INNER",
            "PLAN_STATUS"]
 
-#: The jerk-limited NLP of a run starts at a constant pace of sigma, its duration the
-#: jerk-free optimum's times this factor (the jerk limit only lengthens it). Measured on the
-#: shipped exercises (docs/performance.md): starting from the jerk-free profile itself
-#: (slowed by 1.02 to 1.3) ends in local optima 9 % to 16 % longer on
-#: dorsiflexion_plantarflexion (its sd peaks at the sine's turning points, where the jerk
-#: binds); the constant pace at 1.1 to 1.5 times it reaches the best found there.
+#: A jerk-limited run's start takes the jerk-free optimum's time times this factor (the
+#: jerk limit only lengthens it). On the path grid (:mod:`prs3opt.jerk_stage`) the start
+#: does not choose the optimum (1.1 and 3 give the same to 1e-6); for the OCP of a run,
+#: measured on the shipped exercises (docs/performance.md), starting from the jerk-free
+#: profile itself (slowed by 1.02 to 1.3) ended in local optima 9 % to 16 % longer on
+#: dorsiflexion_plantarflexion, the constant pace at 1.1 to 1.5 times it reached the best.
 GUESS_STRETCH = 1.5
 #: Fewest OCP intervals of a run (the exercise's ``ocp.intervals`` are shared by the runs in
 #: proportion to their reference durations).
