@@ -10,8 +10,9 @@ the plan's own end speeds, at toppra's default grid (``propose_gridpoints``) and
 and the dense checks), against toppra's (constraint parameters and solve).
 
 Part 2, every limit: each shipped exercise (configs/exercises/*.yaml) in ``time_optimal``,
-cold, in a fresh NLP cache: duration, the certificate's bound and gap, NLP solves,
-refinement rounds, IPOPT iterations, wall time of the whole plan; then, for the three
+cold, in a fresh NLP cache and without kept path-grid solvers: duration, the certificate's
+bound and gap, NLP solves, refinement rounds, IPOPT iterations, wall and CPU time of the
+whole plan, the runs' transcription (``path grid``: prs3opt/jerk_stage.py); then, for the three
 exercises above, the same with other settings of the options that do not change the
 problem (``ocp.intervals`` 60 and 150, ``ocp.hessian: exact``, ``ocp.screening: false``),
 and the spread of the durations against the best one.
@@ -116,6 +117,7 @@ def part_no_jerk() -> None:
 
 def _plan(path: Path, **options):
     from prs3opt.exercise import load_exercise
+    from prs3opt.jerk_stage import clear_solvers
     from prs3opt.ocp import clear_cache
     from prs3opt.plan import plan_exercise
 
@@ -123,6 +125,7 @@ def _plan(path: Path, **options):
     if options:
         ex = ex.model_copy(update={"ocp": ex.ocp.model_copy(update=options)})
     clear_cache()
+    clear_solvers()
     start = time.perf_counter()
     plan = plan_exercise(ex, mode="time_optimal")
     return plan, time.perf_counter() - start
@@ -134,20 +137,24 @@ def part_every_limit() -> None:
 
     print("\nPart 2: every limit; whole plan (bound, runs' NLPs, dense checks)")
     print(f"{'exercise':34s} {'T ref s':>7s} {'T s':>7s} {'bound s':>7s} {'gap %':>6s}"
-          f" {'solves':>6s} {'refine':>6s} {'iter':>5s} {'wall s':>6s}")
+          f" {'solves':>6s} {'refine':>6s} {'iter':>5s} {'wall s':>6s} {'cpu s':>6s}"
+          f"  transcription")
     best: dict[str, list[float]] = {}
     for path in sorted((ROOT / "configs" / "exercises").glob("*.yaml")):
+        cpu = time.process_time()
         try:
             plan, wall = _plan(path)
         except Prs3Error as exc:
             print(f"{path.stem:34s} failed: {type(exc).__name__}: {str(exc)[:80]}")
             continue
+        cpu = time.process_time() - cpu
         s, cert = plan.solution, plan.report()["time_optimal"] or {}
         best[path.stem] = [plan.duration]
         print(f"{path.stem:34s} {plan.problem.reference.duration:7.2f} {plan.duration:7.3f}"
               f" {cert.get('lower_bound_s', float('nan')):7.3f}"
               f" {100 * cert.get('gap', float('nan')):6.2f} {s.rounds:6d}"
-              f" {s.stats['refinements']:6d} {s.iterations:5d} {wall:6.1f}", flush=True)
+              f" {s.stats['refinements']:6d} {s.iterations:5d} {wall:6.1f} {cpu:6.1f}"
+              f"  {s.stats.get('transcription', '')}", flush=True)
     print(f"\n{'exercise':34s} {'setting':14s} {'T s':>7s} {'wall s':>6s}")
     for name in EXERCISES:
         for label, options in OPTIONS.items():

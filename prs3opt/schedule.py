@@ -326,6 +326,7 @@ def _jerk_plan(problem: OcpProblem, run: Stretch, profile: Profile,
         return GUESS_STRETCH * float(t_of(b) - t_of(a))
 
     warm = previous.stats.get("jerk_run") if previous is not None else None
+    phase("the jerk-limited motion on the path grid (IPOPT)")
     jr = jerk_run(problem, run, duration, warm=warm if isinstance(warm, JerkRun) else None)
     if not jr.success:
         return None
