@@ -8,7 +8,7 @@ a 1 kHz grid sees. This module bounds the forces between the samples:
 1. **Bound.** The forces are affine in the wrench (the point of application is fixed):
    F = F0(q, dq, ddq) + B(q, dq, ddq) w, with B = dF/dw exact from the symbolic model
    (``Robot.tape("load_sensitivity")``). Over a step [a, b] the wrench's components are
-   enclosed by interval arithmetic (:meth:`Tape.enclose <prs3opt.model.tape.Tape.enclose>`
+   enclosed by interval arithmetic (:meth:`Tape.enclose <prs3opt.tape.Tape.enclose>`
    on the load Function), [lo, hi], and from either end s: F_j <= F_j(s) +
    sum_i max(B_ji (lo_i - w_i(s)), B_ji (hi_i - w_i(s))), the smallest value likewise; the
    motion's state is that of the end, as everywhere in the check (it is smooth on the
@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from prs3opt.limits import Margin, margin_of, nominal_bounds, slider_key
-from prs3opt.model.tape import Tape
+from prs3opt.tape import Tape
 
 if TYPE_CHECKING:
     from prs3opt.ocp.problem import OcpProblem

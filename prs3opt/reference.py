@@ -19,6 +19,7 @@ Units: z in m, angles in rad, times in s.
 
 from __future__ import annotations
 
+import hashlib
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -29,8 +30,13 @@ import numpy as np
 
 from prs3opt.exceptions import ConfigError
 from prs3opt.expressions import to_casadi
+from prs3opt.tape import Tape, TapeError
 
 __all__ = [
+    "KEPT_EVALUATIONS",
+    "KEPT_SAMPLES",
+    "TAPE_SAMPLES",
+    "TAPE_BLOCK",
     "Reference",
     "Segment",
     "ExpressionReference",
@@ -49,6 +55,14 @@ __all__ = [
 #: Largest jump of position (m or rad) or velocity (m/s or rad/s) allowed where two parts
 #: of a sequence meet.
 JUNCTION_TOLERANCE = 1e-6
+#: Evaluations a reference keeps (:meth:`Reference.evaluate`).
+KEPT_EVALUATIONS = 8
+#: Fewest samples of an evaluation that is kept.
+KEPT_SAMPLES = 64
+#: Fewest samples evaluated by the tape (fewer: CasADi's virtual machine, cheaper there).
+TAPE_SAMPLES = 512
+#: Samples of one block of the tape (its work vector is one row of them per slot).
+TAPE_BLOCK = 1024
 
 Pose = tuple[float, float, float]
 
@@ -138,10 +152,49 @@ class Reference(ABC):
         return (Segment(0.0, float(self.duration), False),)
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """q_ref and its first three derivatives at times ``t`` (s), each (N, 3)."""
+        """q_ref and its first three derivatives at times ``t`` (s), each (N, 3).
+
+        The last :data:`KEPT_EVALUATIONS` evaluations of at least :data:`KEPT_SAMPLES`
+        samples are kept (by the samples' bytes) and given again as copies: the dense checks
+        and the stages evaluate a reference more than once on the same samples, and an
+        ankle-centred reference costs about 0.2 ms a sample on CasADi's virtual machine.
+        From :data:`TAPE_SAMPLES` samples on, the expression's instructions run in NumPy
+        over the samples (:class:`~prs3opt.tape.Tape`: 2.4 times faster on the ankle-centred
+        reference at 9001 samples)."""
         t = np.atleast_1d(np.asarray(t, dtype=float)).reshape(-1)
-        out = self.function.map(t.size)(t.reshape(1, -1))
-        return tuple(np.asarray(o).T.reshape(t.size, 3) for o in out)  # type: ignore[return-value]
+        key = ""
+        if t.size >= KEPT_SAMPLES:
+            key = hashlib.sha256(t.tobytes()).hexdigest()
+            kept = self._kept.get(key)
+            if kept is not None:
+                return tuple(x.copy() for x in kept)  # type: ignore[return-value]
+        tape = self._tape if t.size >= TAPE_SAMPLES else None
+        if tape is not None:
+            parts = [tape(t[i:i + TAPE_BLOCK, None]) for i in range(0, t.size, TAPE_BLOCK)]
+            values = tuple(np.zeros((t.size, 3)) for _ in range(4))
+            for k, v in enumerate(values):  # each output's structural nonzeros, (3, 1)
+                v[:, self.function.sparsity_out(k).row()] = np.vstack([p[k] for p in parts])
+        else:
+            out = self.function.map(t.size)(t.reshape(1, -1))
+            values = tuple(np.asarray(o).T.reshape(t.size, 3) for o in out)
+        if key:
+            self._kept[key] = tuple(x.copy() for x in values)
+            while len(self._kept) > KEPT_EVALUATIONS:
+                self._kept.pop(next(iter(self._kept)))
+        return values  # type: ignore[return-value]
+
+    @cached_property
+    def _kept(self) -> dict[str, tuple[np.ndarray, ...]]:
+        return {}
+
+    @cached_property
+    def _tape(self) -> Tape | None:
+        """:attr:`function`'s instructions run by NumPy (the same values as the virtual
+        machine's, bit for bit: tests/test_tape.py), None where the tape cannot run it."""
+        try:
+            return Tape(self.function)
+        except TapeError:
+            return None
 
 
 class _Oscillation:

@@ -22,7 +22,7 @@ import numpy as np
 from prs3opt.between_samples import between_samples_margins
 from prs3opt.exceptions import VerificationError
 from prs3opt.limits import AngleBounds, Margin, margin_of, nominal_bounds, slider_key
-from prs3opt.model.tape import Tape
+from prs3opt.tape import Tape
 
 if TYPE_CHECKING:
     from prs3opt.config import Limits
@@ -107,7 +107,7 @@ def sample_dense(problem: OcpProblem, trajectory, rate: float = 1000.0, *,
     parts' grids).
 
     The kinematics, the slider motion, the load and the forces are evaluated from the
-    symbolic model by :class:`~prs3opt.model.tape.Tape` (NumPy over the Functions'
+    symbolic model by :class:`~prs3opt.tape.Tape` (NumPy over the Functions'
     instructions), not by the compiled libraries the solver runs: a corrupt or foreign
     library cannot make a plan pass.
     """

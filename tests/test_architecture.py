@@ -47,7 +47,7 @@ LAYERS = (
     ("foundation", ("prs3opt.exceptions", "prs3opt.interrupts", "prs3opt.diagnostics",
                     "prs3opt.limits", "prs3opt.budgets", "prs3opt.safe_yaml",
                     "prs3opt.config_errors", "prs3opt.config_types", "prs3opt.expressions",
-                    "prs3opt.io",
+                    "prs3opt.io", "prs3opt.tape",
                     "prs3opt.units", "prs3opt.config", "prs3opt.reference",
                     "prs3opt.exercise", "prs3opt.session_config", "prs3opt.progress",
                     "prs3opt.report_text")),

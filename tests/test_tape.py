@@ -9,7 +9,7 @@ import pytest
 
 from prs3opt.expressions import expression_function
 from prs3opt.model.dynamics import LOAD_SIZE
-from prs3opt.model.tape import Tape, TapeError
+from prs3opt.tape import Tape, TapeError
 
 #: Every function and operator of the expression language, alone and composed.
 EXPRESSIONS = [
@@ -49,7 +49,7 @@ def test_model_functions_match_the_virtual_machine(robot, rng):
 
 
 def test_broadcast_inputs_and_blocks(robot, rng, monkeypatch):
-    from prs3opt.model import tape as tape_module
+    from prs3opt import tape as tape_module
 
     monkeypatch.setattr(tape_module, "SAMPLES_PER_BLOCK", 7)  # several blocks
     q = rng.uniform(-0.05, 0.05, size=(30, 3))
@@ -159,3 +159,25 @@ def test_an_operation_defined_over_the_box_keeps_its_bound(text, lo_t, hi_t, exp
     assert not np.isnan(_vm(f, [s])[0]).any()
     (lo,), (hi,) = Tape(f).enclose([np.array([[lo_t]])], [np.array([[hi_t]])])
     assert (float(lo[0, 0]), float(hi[0, 0])) == pytest.approx(expect)
+
+
+@pytest.mark.parametrize("name", ["circumduction", "dorsiflexion_plantarflexion",
+                                  "inversion_eversion_anatomical", "paper_eq24"])
+def test_a_reference_s_long_evaluation_is_the_virtual_machine_s(name):
+    """From TAPE_SAMPLES samples on, Reference.evaluate runs the tape: the same values as
+    CasADi's virtual machine, bit for bit (sines, the ankle's pivot and its if_else), and
+    kept evaluations come back as equal copies."""
+    from prs3opt import reference as reference_module
+    from prs3opt.exercise import load_exercise
+    from prs3opt.plan import build_problem
+
+    ref = build_problem(load_exercise(name), mode="time_optimal")[0].reference  # the ankle's
+    t = np.sort(np.random.default_rng(5).uniform(0.0, ref.duration,
+                                                 reference_module.TAPE_SAMPLES + 37))
+    got = ref.evaluate(t)
+    vm = [np.asarray(o).T for o in ref.function.map(t.size)(t.reshape(1, -1))]
+    for a, b in zip(got, vm, strict=True):
+        assert np.array_equal(a, b)
+    again = ref.evaluate(t)
+    for a, b in zip(got, again, strict=True):
+        assert np.array_equal(a, b) and a is not b

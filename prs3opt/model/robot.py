@@ -16,7 +16,7 @@ from prs3opt.model.cache import compiled_functions
 from prs3opt.model.dynamics import LOAD_SIZE
 from prs3opt.model.load import Load
 from prs3opt.model.symbolic import SymbolicModel, symbolic_model
-from prs3opt.model.tape import Tape
+from prs3opt.tape import Tape
 
 __all__ = ["Robot", "load_robot", "InverseKinematics", "ForwardKinematics", "SliderMotion"]
 
@@ -130,7 +130,7 @@ class Robot:
         return self.model.functions[name]
 
     def tape(self, name: str) -> Tape:
-        """The named Function's instructions run by NumPy (:class:`~prs3opt.model.tape.Tape`):
+        """The named Function's instructions run by NumPy (:class:`~prs3opt.tape.Tape`):
         the dense check's own evaluator, independent of the compiled libraries and of
         CasADi's virtual machine. ``"load_sensitivity"`` is dF/dload
         (``(q, dq, ddq, load) -> (3 x LOAD_SIZE)``, column-major), for the check between

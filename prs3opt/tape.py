@@ -46,12 +46,24 @@ _UNARY: dict[int, Callable[..., np.ndarray]] = {
     ca.OP_TANH: np.tanh,
     ca.OP_TWICE: lambda a, out: np.multiply(a, 2.0, out=out),
     ca.OP_INV: lambda a, out: np.divide(1.0, a, out=out),
+    ca.OP_SIGN: np.sign,
+    ca.OP_NOT: lambda a, out: np.copyto(out, a == 0.0),
 }
 _BINARY: dict[int, Callable[..., np.ndarray]] = {
     ca.OP_ADD: np.add, ca.OP_SUB: np.subtract, ca.OP_MUL: np.multiply, ca.OP_DIV: np.divide,
     ca.OP_FMIN: np.fmin, ca.OP_FMAX: np.fmax, ca.OP_ATAN2: np.arctan2, ca.OP_POW: np.power,
     ca.OP_CONSTPOW: np.power,
+    # the comparisons and logic of if_else (1.0 or 0.0, as the virtual machine gives them)
+    ca.OP_LT: lambda a, b, out: np.copyto(out, a < b),
+    ca.OP_LE: lambda a, b, out: np.copyto(out, a <= b),
+    ca.OP_EQ: lambda a, b, out: np.copyto(out, a == b),
+    ca.OP_NE: lambda a, b, out: np.copyto(out, a != b),
+    ca.OP_AND: lambda a, b, out: np.copyto(out, (a != 0.0) & (b != 0.0)),
+    ca.OP_OR: lambda a, b, out: np.copyto(out, (a != 0.0) | (b != 0.0)),
+    ca.OP_IF_ELSE_ZERO: lambda a, b, out: np.copyto(out, np.where(a != 0.0, b, 0.0)),
 }
+#: The operations whose value is 0 or 1.
+_LOGICAL = (ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE, ca.OP_AND, ca.OP_OR, ca.OP_NOT)
 
 
 def _pow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -261,6 +273,10 @@ def _monotone(f: Callable, lo: np.ndarray, hi: np.ndarray, dom_lo: float = -np.i
 
 
 def _interval_unary(op: int, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    if op in _LOGICAL:
+        return np.zeros_like(lo), np.ones_like(lo)
+    if op == ca.OP_SIGN:
+        return np.sign(lo), np.sign(hi)
     if op == ca.OP_NEG:
         return -hi, -lo
     if op == ca.OP_TWICE:
@@ -337,6 +353,10 @@ def _atan2(yl, yh, xl, xh) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _interval_binary(op: int, al, ah, bl, bh) -> tuple[np.ndarray, np.ndarray]:
+    if op in _LOGICAL:
+        return np.zeros_like(al), np.ones_like(al)
+    if op == ca.OP_IF_ELSE_ZERO:  # c ? x : 0, over every c
+        return np.fmin(bl, 0.0), np.fmax(bh, 0.0)
     if op == ca.OP_ADD:
         return al + bl, ah + bh
     if op == ca.OP_SUB:
