@@ -52,8 +52,8 @@ from prs3opt.reachability import (
 from prs3opt.reference import window
 
 __all__ = ["Certificate", "solve_time_optimal", "profile_cubic", "assemble", "departures",
-           "certificate", "solver_words", "GUESS_STRETCH", "MIN_RUN_INTERVALS", "PLAN_INNER",
-           "PLAN_STATUS"]
+           "certificate", "solver_words", "GUESS_STRETCH", "PATH_GRID", "JERK_TRANSCRIPTION",
+           "MIN_RUN_INTERVALS", "PLAN_INNER", "PLAN_STATUS"]
 
 #: A jerk-limited run's start takes the jerk-free optimum's time times this factor (the
 #: jerk limit only lengthens it). On the path grid (:mod:`prs3opt.jerk_stage`) the start
@@ -69,6 +69,9 @@ MIN_RUN_INTERVALS = 20
 #: point where the path stands still the rows pass far beyond their bounds between the grid
 #: points otherwise.
 PLAN_INNER = 1
+#: Plan the jerk-limited runs on the path grid (:mod:`prs3opt.jerk_stage`); False: each
+#: run's OCP (the fallback; for tests of the OCP's own handling of a run).
+PATH_GRID = True
 #: The transcription's name of a run planned on the path grid (:mod:`prs3opt.jerk_stage`).
 JERK_TRANSCRIPTION = "path grid"
 #: The solver status of a plan that is the reachability stage's profile (no NLP).
@@ -287,7 +290,7 @@ def solve_time_optimal(problem: OcpProblem, *, warm_start: OcpSolution | None = 
         if len(runs) > 1:
             phase(f"run {i + 1} of {len(runs)} of the motion")
         old = previous[i] if i < len(previous) else None
-        if bound is not None and problem.limits.slider_jerk is not None:
+        if _on_path_grid(problem, bound is not None):
             sol = _jerk_plan(problem, run, bound[1], old)
             if sol is not None:
                 solutions.append(sol)
@@ -312,6 +315,14 @@ def solve_time_optimal(problem: OcpProblem, *, warm_start: OcpSolution | None = 
     out = _combined(problem, trajectory, record, runs, solutions, cert, stage_time)
     out.stats["bound"] = (key, bound)
     return out
+
+
+def _on_path_grid(problem: OcpProblem, applies: bool) -> bool:
+    """A jerk-limited run is planned on the path grid: the stage applies (a wrench that does
+    not depend on time), the slider jerk is limited, and ``ocp.transcription`` is ``auto``
+    (an explicit transcription asks for the OCP)."""
+    return (PATH_GRID and applies and problem.limits.slider_jerk is not None
+            and problem.options.transcription == "auto")
 
 
 def _jerk_plan(problem: OcpProblem, run: Stretch, profile: Profile,

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import prs3opt.plan as plan_module
-from prs3opt import ocp
+from prs3opt import ocp, schedule
 from prs3opt.exceptions import VerificationError
 from prs3opt.exercise import PlanningExercise
 from prs3opt.model.robot import load_robot
@@ -91,7 +91,9 @@ def test_junction_rows_are_the_one_sided_jerks(robot) -> None:
 
 
 def test_time_optimal_checks_the_jerk_where_two_ramps_meet(robot, monkeypatch) -> None:
+    """The OCP of a run (the path grid's fallback, schedule.PATH_GRID off)."""
     ex = _exercise({"type": "sequence", "parts": [UP, DOWN]})
+    monkeypatch.setattr(schedule, "PATH_GRID", False)
     # without refinement sigma passes the junction too fast: the jerk jumps past its limit
     # (with one solve: no back-off round to absorb it)
     with monkeypatch.context() as m:
@@ -105,6 +107,17 @@ def test_time_optimal_checks_the_jerk_where_two_ramps_meet(robot, monkeypatch) -
     jerk = np.abs(plan.dense.dddH).max()
     assert jerk == pytest.approx(plan.problem.limits.slider_jerk, rel=5e-3)  # it binds
     # the path is kept
+    np.testing.assert_allclose(plan.dense.q, plan.dense.q_ref, atol=1e-12)
+
+
+def test_the_path_grid_crosses_where_two_ramps_meet(robot) -> None:
+    """On the path grid the joint of the two ramps is a grid point: the plan is verified
+    within every limit, the jerk binds, and the path is kept."""
+    plan = plan_exercise(_exercise({"type": "sequence", "parts": [UP, DOWN]}), robot=robot)
+    assert plan.solution.stats["transcription"] == schedule.JERK_TRANSCRIPTION
+    assert plan.verification.ok
+    jerk = np.abs(plan.dense.dddH).max()
+    assert jerk == pytest.approx(plan.problem.limits.slider_jerk, rel=5e-3)
     np.testing.assert_allclose(plan.dense.q, plan.dense.q_ref, atol=1e-12)
 
 
@@ -135,7 +148,11 @@ def test_shaped_stops_where_the_acceleration_jumps(robot) -> None:
     assert np.abs(sd).max() < 1e-3
 
 
-def test_refinement_leaves_far_blocks_out_without_changing_the_plan(robot) -> None:
+def test_refinement_leaves_far_blocks_out_without_changing_the_plan(robot, monkeypatch
+                                                                  ) -> None:
+    """The OCP of a run (schedule.PATH_GRID off): screening changes its blocks, not its
+    plan."""
+    monkeypatch.setattr(schedule, "PATH_GRID", False)
     ref = {"type": "sequence", "parts": [UP, DOWN]}
     screened = plan_exercise(_exercise(ref), robot=robot)
     every = PlanningExercise.model_validate({
