@@ -542,16 +542,17 @@ def test_bad_input_is_refused_in_one_line_and_writes_nothing(
     monkeypatch.chdir(tmp_path)
     out = tmp_path / "out"
     before = _old_output(out)
-    t0 = time.perf_counter()
-    got, _stdout, err = _run(build(tmp_path), capsys)
-    elapsed = time.perf_counter() - t0
+    argv = build(tmp_path)
+    t0 = time.process_time()  # CPU time: a loaded machine does not stretch it
+    got, _stdout, err = _run(argv, capsys)
+    cpu = time.process_time() - t0
     assert got == code, err
     assert err.endswith("\n") and err.count("\n") == 1, err
     assert "Traceback" not in err and "internal error" not in err
     if pattern is not None:
         assert re.search(pattern, err), err
     assert _snapshot(out) == before
-    assert elapsed < 5.0  # refused before any work
+    assert cpu < 5.0  # refused before any work (planning takes CPU seconds to minutes)
 
 
 # ---------------------------------------------------------------------- through a process

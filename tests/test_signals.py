@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+import psutil
 import pytest
 import yaml
 
@@ -40,6 +41,21 @@ SESSION = {"name": "tiny", "robot": "paper", "patient": "default", "rest_start_s
            "rest_end_s": 0.5, "intervals": 20,
            "items": [{"movement": "dorsiflexion_plantarflexion", "dorsiflexion_deg": 5,
                       "plantarflexion_deg": 5, "speed_deg_s": 20, "repetitions": 1}]}
+
+
+#: Wall-clock seconds from a signal to the end of the process: the interruption itself
+#: (measured from the signal, not from the start, so that a loaded machine's slow start-up
+#: does not count), far below the minutes the slow exercise would take.
+STOPS_WITHIN_S = 10.0
+#: CPU seconds of a start-up that refuses its input (Python, prs3opt's imports, the configs):
+#: CPU time, not wall-clock time, so that other processes on the machine do not count.
+STARTUP_CPU_S = 5.0
+
+
+def _children_cpu_s() -> float:
+    """CPU seconds (user and system) of this process's ended and awaited children."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def _env(**extra: str) -> dict[str, str]:
@@ -83,6 +99,16 @@ def old_folder(files, tmp_path) -> Path:
 def _interrupt(argv: list[str], point: str, signum: int, tmp_path: Path, *,
                wait: float = 60.0, delay: float = 0.0) -> tuple[int, str]:
     """Run prs3opt paused at ``point`` and send ``signum`` there: (status, stderr)."""
+    status, err, _, _ = _interrupt_timed(argv, point, signum, tmp_path, wait=wait, delay=delay)
+    return status, err
+
+
+def _interrupt_timed(argv: list[str], point: str, signum: int, tmp_path: Path, *,
+                     wait: float = 60.0, delay: float = 0.0
+                     ) -> tuple[int, str, float, list[psutil.Process]]:
+    """:func:`_interrupt`, with the seconds from the signal to the process's end (a measure
+    of the interruption alone: not of the start-up, which a loaded machine stretches) and
+    the processes it had started when the signal was sent."""
     marker = tmp_path / "reached"
     env = _env(PRS3OPT_PAUSE_AT=point, PRS3OPT_PAUSE_FILE=str(marker),
                PRS3OPT_PAUSE_SECONDS=str(wait))
@@ -94,9 +120,14 @@ def _interrupt(argv: list[str], point: str, signum: int, tmp_path: Path, *,
         assert time.monotonic() < deadline, "the pause point was never reached"
         time.sleep(0.02)
     time.sleep(delay)
+    try:
+        children = psutil.Process(proc.pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        children = []
+    sent = time.monotonic()
     proc.send_signal(signum)
-    _, err = proc.communicate(timeout=60)
-    return proc.returncode, err
+    _, err = proc.communicate(timeout=120)
+    return proc.returncode, err, time.monotonic() - sent, children
 
 
 @pytest.mark.parametrize("point, signum", [
@@ -138,10 +169,10 @@ def test_report_json_is_written_last(files, old_folder, tmp_path) -> None:
 def test_a_signal_during_ipopt_is_an_interruption_not_an_infeasible_plan(
         files, old_folder, tmp_path, signum) -> None:
     before = _snapshot(old_folder)
-    t0 = time.monotonic()
-    status, err = _interrupt(["plan", str(files["slow"]), "--out", str(old_folder)],
-                                "solve", signum, tmp_path, wait=0.0, delay=0.5)
-    assert time.monotonic() - t0 < 20  # IPOPT alone would take minutes
+    status, err, after, _ = _interrupt_timed(
+        ["plan", str(files["slow"]), "--out", str(old_folder)], "solve", signum, tmp_path,
+        wait=0.0, delay=0.5)
+    assert after < STOPS_WITHIN_S  # IPOPT alone would iterate for minutes
     assert status == 128 + signum, err
     assert err.splitlines() == [f"prs3opt: interrupted by {signal.Signals(signum).name}"]
     assert "InfeasiblePlan" not in err
@@ -194,12 +225,18 @@ def test_a_full_disk_is_refused_in_one_line_and_the_old_folder_stays(files, old_
 def test_an_unusable_out_is_refused_before_any_work(files, tmp_path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("mine")
-    # the slow exercise would take minutes and exit 3: a quick 2 proves the check comes first
+    marker = tmp_path / "reached"
+    # the slow exercise would take minutes and exit 3: a 2 before the planning's first point
+    # and the solve, in the CPU seconds of a start-up, proves the check comes first
+    env = _env(PRS3OPT_PAUSE_AT="plan,solve", PRS3OPT_PAUSE_FILE=str(marker),
+               PRS3OPT_PAUSE_SECONDS="0")
     for out in (blocker, blocker / "sub"):
-        t0 = time.monotonic()
+        cpu = _children_cpu_s()
         proc = subprocess.run([*COMMAND, "plan", str(files["slow"]), "--out", str(out)],
-                              env=_env(), capture_output=True, text=True, timeout=120)
-        assert proc.returncode == 2 and time.monotonic() - t0 < 15
+                              env=env, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 2, proc.stderr
+        assert not marker.exists()
+        assert _children_cpu_s() - cpu < STARTUP_CPU_S
         (line,) = proc.stderr.splitlines()
         assert str(blocker) in line
     assert blocker.read_text() == "mine"
@@ -213,10 +250,13 @@ def test_an_interrupted_batch_stops_its_workers_and_leaves_the_old_folder(files,
     shutil.copy(files["quick"], jobs / "a_quick.yaml")
     shutil.copy(files["slow"], jobs / "b_slow.yaml")
     before = _snapshot(old_folder)
-    t0 = time.monotonic()
-    status, err = _interrupt(["batch", str(jobs), "--out", str(old_folder), "--workers", "2",
-                              "--no-progress"], "batch_job", signal.SIGTERM, tmp_path)
-    assert time.monotonic() - t0 < 25  # the slow job alone takes minutes
+    status, err, after, children = _interrupt_timed(
+        ["batch", str(jobs), "--out", str(old_folder), "--workers", "2", "--no-progress"],
+        "batch_job", signal.SIGTERM, tmp_path)
+    assert after < STOPS_WITHIN_S  # the slow job alone takes minutes
+    assert children  # the pool's workers, the slow one still solving
+    _, alive = psutil.wait_procs(children, timeout=STOPS_WITHIN_S)
+    assert alive == []  # no worker outlives the batch
     assert status == 143
     assert err.splitlines() == ["prs3opt: interrupted by SIGTERM"]
     assert _snapshot(old_folder) == before
