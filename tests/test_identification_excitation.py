@@ -97,12 +97,19 @@ def test_fourier_round_trip():
 
 
 def test_excitation_command_writes_a_verified_plan(tmp_path, capsys):
+    # 3 harmonics: the fewest whose design conditions the base regressor (with 2, the
+    # condition number is ~1e167, the multi-sine's infinite, and IPOPT's 10 iterations take
+    # most of a minute on that degenerate problem)
     out = tmp_path / "exc"
     assert main(["excitation", "--robot", "paper", "--out", str(out), "--duration", "4",
-                 "--period", "4", "--harmonics", "2", "--max-iter", "10"]) == 0
+                 "--period", "4", "--harmonics", "3", "--max-iter", "10"]) == 0
     for name in ("plan.csv", "setpoints.csv", "report.json", "excitation.png", "angles.png"):
         assert (out / name).is_file()
     text = capsys.readouterr().out
     assert "condition number of the base regressor" in text
     rep = json.loads((out / "report.json").read_text())
-    assert rep["mode"] == "track" and rep["excitation"]["motion"]["harmonics"] == 2
+    assert rep["mode"] == "track" and rep["excitation"]["motion"]["harmonics"] == 3
+    kappa, ms = (rep["excitation"][k] for k in ("condition_number", "multisine_condition_number"))
+    assert np.isfinite(ms) and kappa < ms  # a finite comparison: both excite every base parameter
+    assert all(m["margin"] is None or m["margin"] >= -m["tolerance"]
+               for m in rep["margins"].values())
