@@ -61,8 +61,10 @@ KEPT_EVALUATIONS = 8
 KEPT_SAMPLES = 64
 #: Fewest samples evaluated by the tape (fewer: CasADi's virtual machine, cheaper there).
 TAPE_SAMPLES = 512
-#: Samples of one block of the tape (its work vector is one row of them per slot).
-TAPE_BLOCK = 1024
+#: Samples of one block of the tape: its work vector holds a row of them per slot (63 MB for
+#: the ankle-centred reference's 1921 slots); fewer blocks, less of NumPy's per-operation
+#: overhead (inversion_eversion_anatomical plans in 3.8 s at 4096, 8.2 s at 1024).
+TAPE_BLOCK = 4096
 
 Pose = tuple[float, float, float]
 
