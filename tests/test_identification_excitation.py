@@ -100,6 +100,25 @@ def test_excitation_options_are_checked(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("harmonics", [1, 2])
+def test_too_few_harmonics_are_refused_before_the_design(tmp_path, capsys, harmonics):
+    """1 or 2 harmonics cannot excite every base parameter (the multi-sine's regressor is
+    singular: its condition number is infinite, the design's about 1e167): refused with the
+    reason and what works, exit 2, before the design's IPOPT, nothing written."""
+    import time
+
+    out = tmp_path / "x"
+    start = time.process_time()
+    assert main(["excitation", "--robot", "paper", "--out", str(out), "--duration", "15",
+                 "--harmonics", str(harmonics)]) == 2
+    err = capsys.readouterr().err
+    assert f"--harmonics {harmonics}" in err and "--harmonics 3 or more" in err
+    assert "condition number is inf" in err
+    assert len(err.strip().splitlines()) == 1
+    assert time.process_time() - start < 10.0
+    assert not out.exists()
+
+
 def test_fourier_round_trip():
     a = np.arange(6.0).reshape(3, 2)
     m = FourierMotion(3.0, a, -a)

@@ -48,6 +48,7 @@ from prs3opt.ocp.condition import ConditionScale, aux_guess, condition_rows
 
 __all__ = [
     "MARGIN",
+    "MAX_CONDITION",
     "DESIGN_SAMPLES",
     "START_FRACTION",
     "FourierMotion",
@@ -493,6 +494,29 @@ def _check_options(duration: float, period: float, harmonics: int, max_iter: int
     return int(round(reps))
 
 
+#: Largest regressor condition number of an excitation that identifies the base parameters
+#: (the shipped design: about 3e4; the multi-sines of 3 to 7 harmonics: 6e5 to 3e6).
+MAX_CONDITION = 1e10
+
+
+def _check_richness(robot: Robot, period: float, harmonics: int, base: BaseParameters
+                    ) -> None:
+    """Refuse a number of harmonics too small to excite every base parameter: the hand-written
+    multi-sine of those harmonics must have a regressor condition number of at most
+    :data:`MAX_CONDITION` (with 1 or 2 harmonics it is infinite on the paper's robot, and the
+    design then ends near 1e167 after about 45 s of IPOPT)."""
+    from prs3opt.exceptions import ConfigError
+
+    ms = multisine(robot, period, harmonics)
+    q, dq, ddq, _ = ms.sample(np.arange(0.0, period, 0.01))
+    kappa = condition_number(robot, q, dq, ddq, base)
+    if not kappa <= MAX_CONDITION:
+        raise ConfigError(
+            f"excitation options: --harmonics {harmonics}: so few harmonics do not excite every"
+            f" base parameter (the multi-sine's regressor condition number is {kappa:.3g},"
+            f" at most {MAX_CONDITION:.0e} identifies them); use --harmonics 3 or more")
+
+
 def plan_excitation(robot: Robot, *, duration: float = DEFAULT_DURATION,
                     period: float = DEFAULT_PERIOD, harmonics: int = DEFAULT_HARMONICS,
                     max_iter: int = DEFAULT_MAX_ITER, samples: int = DESIGN_SAMPLES
@@ -525,6 +549,8 @@ def plan_excitation(robot: Robot, *, duration: float = DEFAULT_DURATION,
     from prs3opt.pipeline import prepare
 
     reps = _check_options(duration, period, harmonics, max_iter)
+    base = structural_base(robot)
+    _check_richness(robot, period, harmonics, base)
     design = design_excitation(robot, period=period, harmonics=harmonics, samples=samples,
                                max_iter=max_iter)
     z, alpha, beta = design.motion.expressions()
@@ -538,7 +564,6 @@ def plan_excitation(robot: Robot, *, duration: float = DEFAULT_DURATION,
                       "beta": beta},
         "ocp": {"intervals": intervals}})
     rp = prepare(ex, robot=robot)
-    base = structural_base(robot)
     d = rp.plan.dense
     step = max(1, int(round(0.01 * (d.t.size - 1) / max(d.t[-1], 1e-12))))
     kappa = condition_number(robot, d.q[::step], d.dq[::step], d.ddq[::step], base)
