@@ -238,3 +238,30 @@ def test_unwritable_cache_falls_back_to_the_virtual_machine(tmp_path, monkeypatc
     q = np.zeros((2, 3))
     assert robot.evaluate("kinematics", q)[3].shape == (2, 3)  # the virtual machine
     _fresh()
+
+
+def test_a_library_is_checked_and_rebuilt_under_an_exclusive_lock(tmp_path):
+    """Two holders of a library's lock never overlap (another process could otherwise find a
+    new library before its manifest and remove it): the second waits for the first."""
+    import threading
+    import time
+
+    from prs3opt.model.cache import exclusive
+
+    library = tmp_path / "cache" / "lib.so"
+    spans: list[tuple[float, float]] = []
+
+    def hold() -> None:
+        with exclusive(library):
+            start = time.monotonic()
+            time.sleep(0.3)
+            spans.append((start, time.monotonic()))
+
+    threads = [threading.Thread(target=hold) for _ in range(2)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    (a0, a1), (b0, b1) = sorted(spans)
+    assert b0 >= a1 - 1e-3
+    assert (library.parent / "lib.so.lock").exists() and not library.exists()

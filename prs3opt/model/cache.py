@@ -19,6 +19,7 @@ library that cannot be built or still fails is not used (the virtual machine is)
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import hashlib
 import itertools
@@ -27,7 +28,7 @@ import os
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -36,12 +37,18 @@ import numpy as np
 
 from prs3opt.model.symbolic import VERSION
 
+try:
+    import fcntl
+except ImportError:  # not POSIX: the cache is checked without a lock
+    fcntl = None  # type: ignore[assignment]
+
 if TYPE_CHECKING:
     from prs3opt.model.symbolic import SymbolicModel
 
 __all__ = ["COMPILED", "BatchFunction", "cache_dir", "compiled_functions", "find_compiler",
            "trusted_library", "library_identity", "self_test", "cache_records",
-           "clear_cache_records", "manifest_path", "SELF_TEST_POINTS", "SELF_TEST_TOLERANCE"]
+           "clear_cache_records", "manifest_path", "exclusive", "SELF_TEST_POINTS",
+           "SELF_TEST_TOLERANCE"]
 
 #: Names of the Functions that the compiled path provides.
 COMPILED = ("kinematics", "derivatives", "inverse_dynamics", "forward_dynamics", "mass_matrix")
@@ -195,6 +202,37 @@ def trusted_library(library: Path, identity: Mapping[str, str], build: Callable[
     memo = (str(library), identity["source"])
     if memo in _TRUSTED:
         return _TRUSTED[memo]
+    with exclusive(library):
+        return _trusted(library, identity, build, load, test, memo)
+
+
+@contextlib.contextmanager
+def exclusive(library: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``<library>.lock`` (beside it) while the library is checked
+    and, if need be, rebuilt: another process could otherwise find the new library before
+    its manifest and remove it. Without a lock (no fcntl, an unwritable folder) the check
+    runs unlocked, as before."""
+    fd = None
+    try:
+        library.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(library.parent / f"{library.name}.lock", os.O_CREAT | os.O_RDWR, 0o644)
+        if fcntl is not None:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+    except OSError:
+        if fd is not None:
+            os.close(fd)
+        fd = None
+    try:
+        yield
+    finally:
+        if fd is not None:
+            os.close(fd)  # closing releases the lock
+
+
+def _trusted(library: Path, identity: Mapping[str, str], build: Callable[[Path], bool],
+             load: Callable[[Path], T], test: Callable[[T], str | None],
+             memo: tuple[str, str]) -> T | None:
+    """:func:`trusted_library`'s check and rebuild (under its lock)."""
     name = library.name
     try:
         existed = library.exists() or manifest_path(library).exists()
