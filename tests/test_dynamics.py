@@ -410,7 +410,9 @@ def test_compiled_cache_is_reused(robot, tmp_path, monkeypatch):
     assert first is not None
     files = sorted(tmp_path.iterdir())
     libs = [p for p in files if p.suffix == ".so"]
-    assert len(libs) == 1 and [p.name for p in files] == [libs[0].name, libs[0].name + ".json"]
+    # the library, its manifest and the lock its check and build ran under
+    assert len(libs) == 1 and [p.name for p in files] == [libs[0].name, libs[0].name + ".json",
+                                                          libs[0].name + ".lock"]
     before = libs[0].stat().st_mtime_ns
 
     def no_compiler(*args, **kwargs):
